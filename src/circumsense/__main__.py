@@ -1,0 +1,5 @@
+import sys
+
+from circumsense.cli import main
+
+sys.exit(main())

@@ -1,0 +1,339 @@
+"""The one configuration file (SPEC §6): robot, rings, filter, ranging, zones.
+
+The file is TOML; angles are given in degrees there (``*_deg``) and held in
+radians here (``*_rad``). Loading is done by :func:`load_config` alone, which
+validates every key and raises :class:`~circumsense.errors.ConfigError` with a
+one-line message naming the file, the key, the value and what was expected.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field, replace
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from circumsense.errors import ConfigError
+
+DEFAULT_CONFIG_NAME = "default.toml"
+
+
+@dataclass(frozen=True)
+class SegmentConfig:
+    """One PCC segment (SPEC §3.1-3.3)."""
+
+    name: str = "seg0"
+    length_mm: float = 60.0
+    cable_radius_mm: float = 3.2
+    n_cables: int = 3
+    n_disks: int = 10
+    first_cable_azimuth_rad: float = 0.0
+    cable_numbering: str = "clockwise"  # "clockwise" (eq. 4) or "counterclockwise"
+    cable_model: str = "arc"  # "arc" or "chord"
+
+
+@dataclass(frozen=True)
+class RingConfig:
+    """One sensing ring on one disk (SPEC §3.4)."""
+
+    name: str = "ring0"
+    segment: int = 0
+    disk: int = 5
+    n_units: int = 4
+    sleeve_diameter_mm: float = 11.0
+    unit_spacing_mm: float = 5.76
+    first_azimuth_rad: float = -math.pi / 2
+    axial_offset_mm: float = 0.0
+    channels: tuple[int, ...] = (0, 1, 2, 3)
+    calibration: Path | None = None
+
+    @property
+    def unit_pitch_rad(self) -> float:
+        """Δα = 2 L_s / D_o (SPEC §3.4; the paper's ϑ_s is this over 2π)."""
+        return 2.0 * self.unit_spacing_mm / self.sleeve_diameter_mm
+
+    def unit_names(self) -> list[str]:
+        return [f"{self.name}/u{i}" for i in range(self.n_units)]
+
+
+@dataclass(frozen=True)
+class FilterConfig:
+    """Streaming preprocessing (SPEC §3.6)."""
+
+    order: str = "reject_first"
+    ma_window: int = 10
+    iqr_window: int = 20
+    iqr_k: float = 1.5
+    iqr_floor_counts: float = 2.0
+
+
+@dataclass(frozen=True)
+class RangingConfig:
+    max_distance_mm: float = 5.0
+
+
+@dataclass(frozen=True)
+class ZoneConfig:
+    intrusion_mm: float = 1.0
+    warning_mm: float = 2.0
+    stale_s: float = 0.05
+    max_age_s: float = 2.0
+
+
+@dataclass(frozen=True)
+class Config:
+    """The whole configuration, built by :func:`load_config`."""
+
+    segments: tuple[SegmentConfig, ...] = (SegmentConfig(),)
+    rings: tuple[RingConfig, ...] = (RingConfig(),)
+    filter: FilterConfig = field(default_factory=FilterConfig)
+    ranging: RangingConfig = field(default_factory=RangingConfig)
+    zones: ZoneConfig = field(default_factory=ZoneConfig)
+    rate_hz: float = 100.0
+    source: str = "<defaults>"
+
+    @property
+    def n_units(self) -> int:
+        return sum(r.n_units for r in self.rings)
+
+    @property
+    def n_channels(self) -> int:
+        """Channels a frame must carry: one past the highest channel any unit reads."""
+        return 1 + max(c for r in self.rings for c in r.channels)
+
+    @property
+    def n_cables_total(self) -> int:
+        return sum(s.n_cables for s in self.segments)
+
+    @property
+    def unit_channels(self) -> tuple[int, ...]:
+        """Channel read by each unit, units in ring order."""
+        return tuple(c for r in self.rings for c in r.channels)
+
+    def unit_names(self) -> list[str]:
+        return [n for r in self.rings for n in r.unit_names()]
+
+    def with_overrides(self, **changes: Any) -> Config:
+        return replace(self, **changes)
+
+
+class _Reader:
+    """Typed access to a TOML table, with errors that name file and key."""
+
+    def __init__(self, file: str, table: dict[str, Any], prefix: str) -> None:
+        self.file = file
+        self.table = table
+        self.prefix = prefix
+        self.used: set[str] = set()
+
+    def _fail(self, key: str, value: Any, expected: str) -> ConfigError:
+        return ConfigError(f"{self.file}: {self.prefix}{key} = {value!r}: expected {expected}")
+
+    def number(self, key: str, default: float, *, minimum: float | None = None,
+               strict_min: bool = False, maximum: float | None = None) -> float:
+        self.used.add(key)
+        value = self.table.get(key, default)
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+            raise self._fail(key, value, "a finite number")
+        if minimum is not None and (value < minimum or (strict_min and value == minimum)):
+            raise self._fail(key, value, f"a number {'>' if strict_min else '>='} {minimum}")
+        if maximum is not None and value > maximum:
+            raise self._fail(key, value, f"a number <= {maximum}")
+        return float(value)
+
+    def integer(self, key: str, default: int, *, minimum: int | None = None,
+                maximum: int | None = None) -> int:
+        self.used.add(key)
+        value = self.table.get(key, default)
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise self._fail(key, value, "an integer")
+        if minimum is not None and value < minimum:
+            raise self._fail(key, value, f"an integer >= {minimum}")
+        if maximum is not None and value > maximum:
+            raise self._fail(key, value, f"an integer <= {maximum}")
+        return value
+
+    def choice(self, key: str, default: str, choices: tuple[str, ...]) -> str:
+        self.used.add(key)
+        value = self.table.get(key, default)
+        if value not in choices:
+            raise self._fail(key, value, "one of " + ", ".join(f'"{c}"' for c in choices))
+        return str(value)
+
+    def string(self, key: str, default: str) -> str:
+        self.used.add(key)
+        value = self.table.get(key, default)
+        if not isinstance(value, str):
+            raise self._fail(key, value, "a string")
+        return value
+
+    def int_list(self, key: str, default: list[int]) -> tuple[int, ...]:
+        self.used.add(key)
+        value = self.table.get(key, default)
+        if not isinstance(value, list) or not all(
+            isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in value
+        ):
+            raise self._fail(key, value, "a list of channel indices (integers >= 0)")
+        return tuple(value)
+
+    def check_unknown(self) -> None:
+        for key in self.table:
+            if key not in self.used:
+                known = ", ".join(sorted(self.used))
+                raise ConfigError(f"{self.file}: {self.prefix}{key}: unknown key (known here: {known})")
+
+
+def _table(file: str, doc: dict[str, Any], key: str) -> dict[str, Any]:
+    value = doc.get(key, {})
+    if not isinstance(value, dict):
+        raise ConfigError(f"{file}: [{key}] = {value!r}: expected a table")
+    return value
+
+
+def _array_of_tables(file: str, doc: dict[str, Any], key: str) -> list[dict[str, Any]]:
+    value = doc.get(key)
+    if value is None:
+        return [{}]
+    if not isinstance(value, list) or not value or not all(isinstance(v, dict) for v in value):
+        raise ConfigError(f"{file}: [[{key}]]: expected one or more [[{key}]] tables")
+    return value
+
+
+def config_from_dict(doc: dict[str, Any], file: str = "<dict>", base_dir: Path | None = None) -> Config:
+    """Build and validate a :class:`Config` from a parsed TOML document."""
+    known_top = {"sampling", "segments", "rings", "filter", "ranging", "zones"}
+    for key in doc:
+        if key not in known_top:
+            raise ConfigError(f"{file}: {key}: unknown section (expected one of {', '.join(sorted(known_top))})")
+
+    sampling = _Reader(file, _table(file, doc, "sampling"), "sampling.")
+    rate_hz = sampling.number("rate_hz", 100.0, minimum=0.0, strict_min=True, maximum=100_000.0)
+    sampling.check_unknown()
+
+    segments = []
+    for i, table in enumerate(_array_of_tables(file, doc, "segments")):
+        r = _Reader(file, table, f"segments[{i}].")
+        d = SegmentConfig()
+        segments.append(SegmentConfig(
+            name=r.string("name", f"seg{i}"),
+            length_mm=r.number("length_mm", d.length_mm, minimum=0.0, strict_min=True),
+            cable_radius_mm=r.number("cable_radius_mm", d.cable_radius_mm, minimum=0.0, strict_min=True),
+            n_cables=r.integer("n_cables", d.n_cables, minimum=3),
+            n_disks=r.integer("n_disks", d.n_disks, minimum=1),
+            first_cable_azimuth_rad=math.radians(r.number("first_cable_azimuth_deg", 0.0)),
+            cable_numbering=r.choice("cable_numbering", d.cable_numbering, ("clockwise", "counterclockwise")),
+            cable_model=r.choice("cable_model", d.cable_model, ("arc", "chord")),
+        ))
+        r.check_unknown()
+
+    rings = []
+    for i, table in enumerate(_array_of_tables(file, doc, "rings")):
+        r = _Reader(file, table, f"rings[{i}].")
+        d = RingConfig()
+        segment = r.integer("segment", 0, minimum=0, maximum=len(segments) - 1)
+        n_units = r.integer("n_units", d.n_units, minimum=1)
+        default_channels = list(range(sum(x.n_units for x in rings), sum(x.n_units for x in rings) + n_units))
+        channels = r.int_list("channels", default_channels)
+        if len(channels) != n_units:
+            raise ConfigError(f"{file}: rings[{i}].channels = {list(channels)!r}: expected {n_units} "
+                              f"channel indices, one per unit (n_units = {n_units})")
+        calib = r.string("calibration", "")
+        calib_path = None
+        if calib:
+            calib_path = Path(calib)
+            if not calib_path.is_absolute() and base_dir is not None:
+                calib_path = base_dir / calib_path
+        ring = RingConfig(
+            name=r.string("name", f"ring{i}"),
+            segment=segment,
+            disk=r.integer("disk", d.disk, minimum=1, maximum=segments[segment].n_disks),
+            n_units=n_units,
+            sleeve_diameter_mm=r.number("sleeve_diameter_mm", d.sleeve_diameter_mm, minimum=0.0,
+                                        strict_min=True),
+            unit_spacing_mm=r.number("unit_spacing_mm", d.unit_spacing_mm, minimum=0.0, strict_min=True),
+            first_azimuth_rad=math.radians(r.number("first_azimuth_deg", -90.0)),
+            axial_offset_mm=r.number("axial_offset_mm", 0.0),
+            channels=channels,
+            calibration=calib_path,
+        )
+        if ring.unit_pitch_rad * (n_units - 1) >= 2 * math.pi:
+            raise ConfigError(f"{file}: rings[{i}].unit_spacing_mm = {ring.unit_spacing_mm}: the "
+                              f"{n_units} units would wrap past a full turn of the "
+                              f"{ring.sleeve_diameter_mm} mm sleeve; expected "
+                              f"< {math.pi * ring.sleeve_diameter_mm / max(n_units - 1, 1):.3g} mm")
+        r.check_unknown()
+        rings.append(ring)
+    all_channels = [c for ring in rings for c in ring.channels]
+    if len(set(all_channels)) != len(all_channels):
+        raise ConfigError(f"{file}: rings[*].channels = {all_channels!r}: expected each channel "
+                          "to be read by one unit only")
+    names = [ring.name for ring in rings]
+    if len(set(names)) != len(names):
+        raise ConfigError(f"{file}: rings[*].name = {names!r}: expected distinct ring names")
+
+    fr = _Reader(file, _table(file, doc, "filter"), "filter.")
+    fd = FilterConfig()
+    filt = FilterConfig(
+        order=fr.choice("order", fd.order, ("reject_first", "average_first")),
+        ma_window=fr.integer("ma_window", fd.ma_window, minimum=1, maximum=10_000),
+        iqr_window=fr.integer("iqr_window", fd.iqr_window, minimum=4, maximum=10_000),
+        iqr_k=fr.number("iqr_k", fd.iqr_k, minimum=0.0, strict_min=True),
+        iqr_floor_counts=fr.number("iqr_floor_counts", fd.iqr_floor_counts, minimum=0.0),
+    )
+    fr.check_unknown()
+
+    rr = _Reader(file, _table(file, doc, "ranging"), "ranging.")
+    ranging = RangingConfig(max_distance_mm=rr.number("max_distance_mm", 5.0, minimum=0.0, strict_min=True))
+    rr.check_unknown()
+
+    zr = _Reader(file, _table(file, doc, "zones"), "zones.")
+    zd = ZoneConfig()
+    zones = ZoneConfig(
+        intrusion_mm=zr.number("intrusion_mm", zd.intrusion_mm, minimum=0.0),
+        warning_mm=zr.number("warning_mm", zd.warning_mm, minimum=0.0),
+        stale_s=zr.number("stale_s", zd.stale_s, minimum=0.0, strict_min=True),
+        max_age_s=zr.number("max_age_s", zd.max_age_s, minimum=0.0, strict_min=True),
+    )
+    zr.check_unknown()
+    if zones.warning_mm <= zones.intrusion_mm:
+        raise ConfigError(f"{file}: zones.warning_mm = {zones.warning_mm}: expected a number > "
+                          f"zones.intrusion_mm = {zones.intrusion_mm}")
+    if ranging.max_distance_mm <= zones.warning_mm:
+        raise ConfigError(f"{file}: ranging.max_distance_mm = {ranging.max_distance_mm}: expected a number > "
+                          f"zones.warning_mm = {zones.warning_mm} (out of range must be beyond warning)")
+
+    return Config(segments=tuple(segments), rings=tuple(rings), filter=filt, ranging=ranging,
+                  zones=zones, rate_hz=rate_hz, source=file)
+
+
+def default_config_text() -> str:
+    """The shipped default configuration file, as text."""
+    return resources.files("circumsense").joinpath("data", DEFAULT_CONFIG_NAME).read_text(encoding="utf-8")
+
+
+def load_config(path: str | Path | None = None) -> Config:
+    """Load and validate a configuration file; ``None`` loads the shipped defaults.
+
+    Raises
+    ------
+    ConfigError
+        One line naming the file, the key, the value and what was expected.
+    """
+    if path is None:
+        text, file, base = default_config_text(), f"<circumsense>/{DEFAULT_CONFIG_NAME}", None
+    else:
+        p = Path(path)
+        file, base = str(p), p.parent
+        try:
+            text = p.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise ConfigError(f"{p}: no such configuration file") from None
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ConfigError(f"{p}: cannot read the configuration file ({exc})") from None
+    try:
+        doc = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{file}: not valid TOML ({exc})") from None
+    return config_from_dict(doc, file=file, base_dir=base)

@@ -1,0 +1,137 @@
+"""The records that flow along the pipeline (SPEC §5).
+
+Every source (serial reader, replay, simulator) yields :class:`RawFrame`;
+ranging yields :class:`Ranges`; the map yields :class:`MapUpdate`. Layout is
+stated once here:
+
+- channels are the columns of the device's frame, in the order the firmware
+  sends them; units are the sensing units of the configured rings, ring by ring,
+  and each unit reads one channel (``Config.unit_channels``);
+- per-unit arrays have shape ``(n_units,)``, points ``(n_units, 3)`` in mm in
+  the world frame, poses ``(n, 4, 4)``;
+- a missing reading is ``NaN``, never an exception.
+
+Enumerations are ``IntEnum`` whose zero value is the fail-safe one, so an array
+of zeros means "nothing known".
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import IntEnum
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int8]
+
+
+class Zone(IntEnum):
+    """Zone of one sensing unit (SPEC §3.7). ``UNKNOWN`` is never safe."""
+
+    UNKNOWN = 0
+    SAFE = 1
+    WARNING = 2
+    INTRUSION = 3
+
+
+class RangeStatus(IntEnum):
+    """What a filtered reading says about the gap (paper Algorithm 1, lines 5-11)."""
+
+    INVALID = 0  #: no reading, NaN, or a unit flagged unhealthy
+    IN_RANGE = 1  #: inside the calibrated band: gap from the inverse curve
+    OUT_OF_RANGE = 2  #: beyond the far edge of the band: gap = max distance
+    CONTACT = 3  #: beyond the near edge of the band: gap = 0
+
+
+#: Zone colours (RGB, 0-255) shared by figures and the viewer.
+ZONE_COLORS: dict[Zone, tuple[int, int, int]] = {
+    Zone.UNKNOWN: (150, 150, 150),
+    Zone.SAFE: (40, 170, 80),
+    Zone.WARNING: (240, 170, 0),
+    Zone.INTRUSION: (220, 30, 30),
+}
+
+
+@dataclass(frozen=True, slots=True)
+class RawFrame:
+    """One sample of every channel, as a source delivers it.
+
+    Attributes
+    ----------
+    t_s : float
+        Host-monotonic time of the sample, s (for a replay: the recorded time;
+        for the simulator: simulated time).
+    seq : int
+        Device sequence number (wraps at 2**16 on the wire; unwrapped here).
+    readings_counts : ndarray, shape (n_channels,)
+        Raw readings, ADC counts (0-1023 on an Arduino UNO); NaN if missing.
+    cable_lengths_mm : ndarray, shape (n_cables_total,)
+        The actuation known at ``t_s``: cable lengths of every segment,
+        concatenated segment by segment, mm.
+    device_t_us : int or None
+        Device clock at sampling, µs, when the source has one.
+    """
+
+    t_s: float
+    seq: int
+    readings_counts: FloatArray
+    cable_lengths_mm: FloatArray
+    device_t_us: int | None = None
+
+
+@dataclass(frozen=True, slots=True)
+class Ranges:
+    """Gaps per unit after filtering and calibration (SPEC §3.5)."""
+
+    t_s: float
+    filtered_counts: FloatArray  #: (n_units,) filtered reading, counts
+    gap_mm: FloatArray  #: (n_units,) gap, mm; 0 for contact, max distance out of range, NaN invalid
+    status: IntArray  #: (n_units,) RangeStatus values
+
+
+@dataclass(frozen=True, slots=True)
+class MapUpdate:
+    """What the map says after one frame (paper Algorithm 1, ``M_update``).
+
+    Attributes
+    ----------
+    t_s, seq : float, int
+        Time and sequence number of the frame that produced this update.
+    zones : ndarray of int8, shape (n_units,)
+        :class:`Zone` per unit.
+    gap_mm : ndarray, shape (n_units,)
+        Gap per unit, mm (NaN where unknown).
+    status : ndarray of int8, shape (n_units,)
+        :class:`RangeStatus` per unit.
+    p_world_sensor_mm : ndarray, shape (n_units, 3)
+        Sensor positions in the world frame, mm.
+    o_world_sensor : ndarray, shape (n_units, 3)
+        Outward unit sensing directions in the world frame.
+    p_world_obstacle_mm : ndarray, shape (n_units, 3)
+        Obstacle point per unit, ``p + d o``, mm; NaN where the unit saw none.
+        The obstacle plane of a unit passes through this point with normal
+        ``-o_world_sensor``.
+    T_world_disk : ndarray, shape (n_rings, 4, 4)
+        Pose of each ring's disk.
+    compute_s : float
+        Host time spent in the pipeline for this frame, s.
+    """
+
+    t_s: float
+    seq: int
+    zones: IntArray
+    gap_mm: FloatArray
+    status: IntArray
+    filtered_counts: FloatArray
+    p_world_sensor_mm: FloatArray
+    o_world_sensor: FloatArray
+    p_world_obstacle_mm: FloatArray
+    T_world_disk: FloatArray
+    compute_s: float = 0.0
+    reasons: tuple[str, ...] = field(default=())  #: per unit, why a zone is UNKNOWN ("" otherwise)
+
+    @property
+    def n_units(self) -> int:
+        return int(self.zones.shape[0])
