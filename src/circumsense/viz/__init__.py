@@ -1,1 +1,1 @@
-"""viz"""
+"""Figures (matplotlib) and viewer logging (rerun, optional extra). Nothing outside viz imports it."""

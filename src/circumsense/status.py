@@ -1,0 +1,73 @@
+"""Live terminal status: zones per unit, gaps, frame rate, link health.
+
+On a terminal the status is redrawn in place a few times a second; when output
+is a pipe or a file (CI, logs) one plain line is printed per ``every_s`` instead.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections import deque
+from typing import TextIO
+
+import numpy as np
+
+from circumsense.messages import MapUpdate, Zone
+
+_ZONE_TEXT = {Zone.UNKNOWN: "UNKNOWN", Zone.SAFE: "safe", Zone.WARNING: "WARNING", Zone.INTRUSION: "INTRUSION"}
+_ANSI = {Zone.UNKNOWN: "\x1b[90m", Zone.SAFE: "\x1b[32m", Zone.WARNING: "\x1b[33m", Zone.INTRUSION: "\x1b[1;31m"}
+
+
+def format_status(update: MapUpdate, unit_names: list[str], fps: float, extra: str = "",
+                  color: bool = False) -> str:
+    """One text block describing the map now."""
+    cells = []
+    for i, name in enumerate(unit_names):
+        z = Zone(int(update.zones[i]))
+        gap = update.gap_mm[i]
+        gap_text = f"{gap:5.2f} mm" if np.isfinite(gap) else "   —    "
+        text = f"{name:>10} {_ZONE_TEXT[z]:<9} {gap_text}"
+        cells.append(f"{_ANSI[z]}{text}\x1b[0m" if color else text)
+    head = f"t = {update.t_s:8.2f} s   {fps:6.1f} frames/s   compute {1e3 * update.compute_s:6.3f} ms"
+    if extra:
+        head += f"   {extra}"
+    return head + "\n" + "\n".join(cells)
+
+
+class TerminalStatus:
+    """Throttled printer of :func:`format_status`."""
+
+    def __init__(self, unit_names: list[str], stream: TextIO | None = None, every_s: float | None = None,
+                 enabled: bool = True) -> None:
+        self.unit_names = unit_names
+        self.stream = stream or sys.stdout
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.every_s = every_s if every_s is not None else (0.1 if self.tty else 1.0)
+        self.enabled = enabled
+        self._last_print = -1e9
+        self._lines = 0
+        self._stamps: deque[float] = deque(maxlen=200)
+
+    def fps(self) -> float:
+        if len(self._stamps) < 2:
+            return 0.0
+        span = self._stamps[-1] - self._stamps[0]
+        return (len(self._stamps) - 1) / span if span > 0 else 0.0
+
+    def update(self, update: MapUpdate, extra: str = "", now: float | None = None) -> None:
+        now = time.monotonic() if now is None else now
+        self._stamps.append(now)
+        if not self.enabled or now - self._last_print < self.every_s:
+            return
+        self._last_print = now
+        text = format_status(update, self.unit_names, self.fps(), extra, color=self.tty)
+        if self.tty:
+            if self._lines:
+                self.stream.write(f"\x1b[{self._lines}F\x1b[J")
+            self._lines = text.count("\n") + 1
+            self.stream.write(text + "\n")
+        else:
+            flat = " | ".join(line.strip() for line in text.splitlines())
+            self.stream.write(flat + "\n")
+        self.stream.flush()
