@@ -40,7 +40,7 @@ class LogHistogram:
 
     def __init__(self, lo: float = 1e-7, hi: float = 10.0, bins_per_decade: int = 100) -> None:
         self.lo, self.hi = lo, hi
-        self.n_bins = int(math.ceil(math.log10(hi / lo) * bins_per_decade))
+        self.n_bins = math.ceil(math.log10(hi / lo) * bins_per_decade)
         self.scale = bins_per_decade
         self.counts = np.zeros(self.n_bins + 2, dtype=np.int64)  # under- and overflow at the ends
         self.n = 0
