@@ -108,7 +108,7 @@ def gap_from_reading(reading: ArrayLike, params: LogisticParams) -> FloatArray:
     v = np.asarray(reading, dtype=np.float64)
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = params.v_max / (v - params.epsilon) - 1.0
-        ratio = np.where(ratio > 0.0, ratio, np.nan)
+        ratio = np.where((ratio > 0.0) & (ratio < np.inf), ratio, np.nan)
         return np.asarray(params.d0_mm - np.log(ratio) / params.k_per_mm, dtype=np.float64)
 
 

@@ -27,8 +27,10 @@ def add_parser(sub: Any) -> None:
     fit.add_argument("--model", choices=("logistic3", "logistic4"), default="logistic3",
                      help="logistic3: the paper's (ε fixed to the far-field floor); logistic4: fit ε too "
                      "(default: %(default)s)")
-    fit.add_argument("--out", type=Path, required=True, metavar="CALIB.json", help="calibration file to write")
-    fit.add_argument("--plot", type=Path, metavar="FIT.png", help="also save a figure of points, curves, bands")
+    fit.add_argument("--out", type=Path, required=True, metavar="CALIB.json",
+                     help="calibration file to write")
+    fit.add_argument("--plot", type=Path, metavar="FIT.png",
+                     help="also save a figure of points, curves, bands")
     fit.add_argument("--max-sigma-mm", type=float, default=0.1,
                      help="valid band: where the implied distance uncertainty is <= this, mm "
                      "(default: %(default)s)")

@@ -1,0 +1,208 @@
+"""Fitting one unit: recovery on any scale and sign, covariance, band, near-field cut, errors."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from circumsense.calibration import LogisticParams, fit_unit, gap_from_reading, reading_from_gap
+from circumsense.errors import CalibrationError
+
+TRUE = LogisticParams(v_max=800.0, k_per_mm=-2.5, d0_mm=2.0, epsilon=30.0)
+
+
+def synthetic(params: LogisticParams, d: np.ndarray, noise: float, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    return reading_from_gap(d, params) + rng.normal(0.0, noise, d.size)
+
+
+def scaled(params: LogisticParams, d_scale: float, v_scale: float, k_sign: float) -> LogisticParams:
+    return LogisticParams(v_max=params.v_max * v_scale, k_per_mm=k_sign * abs(params.k_per_mm) / d_scale,
+                          d0_mm=params.d0_mm * d_scale, epsilon=params.epsilon * v_scale)
+
+
+@pytest.mark.parametrize("model", ["logistic3", "logistic4"])
+@pytest.mark.parametrize("d_scale", [1e-3, 1.0, 1e3])
+@pytest.mark.parametrize("v_scale", [5e-3, 1.0, 1e3])
+@pytest.mark.parametrize("k_sign", [-1.0, 1.0])
+def test_recovers_known_params_on_any_scale_and_sign(model: str, d_scale: float, v_scale: float,
+                                                     k_sign: float) -> None:
+    """60 points spanning d0 ± 3 mm (both plateaus reached: sigmoid 5.5e-4 at the ends), noise 0.2 % of v_max.
+
+    The same shape at µm/mm/m gaps, volts/counts/kilo-counts readings, and an inverting circuit (k > 0)
+    must give the same relative accuracy: the fit normalises before it starts.
+    """
+    p = scaled(TRUE, d_scale, v_scale, k_sign)
+    d = np.linspace(-1.0, 5.0, 60) * d_scale
+    v = synthetic(p, d, noise=0.002 * p.v_max, seed=3)
+    u = fit_unit(d, v, model=model, name="u", max_sigma_mm=0.1 * d_scale)
+    assert u.params.v_max == pytest.approx(p.v_max, rel=0.01)
+    assert u.params.k_per_mm == pytest.approx(p.k_per_mm, rel=0.02)
+    assert u.params.d0_mm == pytest.approx(p.d0_mm, abs=0.01 * d_scale)
+    assert u.params.epsilon == pytest.approx(p.epsilon, abs=0.01 * p.v_max)
+    assert u.r2 > 0.999
+    assert u.covariance.shape == ((3, 3) if model == "logistic3" else (4, 4))
+    assert u.covariance_params == ("v_max", "k_per_mm", "d0_mm", "epsilon")[: u.covariance.shape[0]]
+    assert np.all(np.linalg.eigvalsh(u.covariance) > 0)
+    assert u.residual_std == pytest.approx(0.002 * p.v_max, rel=0.3)
+
+
+def test_r2_on_clean_data_and_paper_shape() -> None:
+    """Noise-free points of the curve itself: R² = 1 to rounding, residual ~0."""
+    d = np.linspace(0.8, 5.0, 60)
+    for model in ("logistic3", "logistic4"):
+        u = fit_unit(d, reading_from_gap(d, TRUE), model=model)
+        assert u.r2 > 0.99
+        assert u.r2 == pytest.approx(1.0, abs=1e-6)
+
+
+def test_covariance_matches_monte_carlo_spread() -> None:
+    """The reported covariance (un-normalised to mm / kilo-counts) predicts the spread of refits.
+
+    At d scale 1e-3 and v scale 1e3 a wrong un-normalisation would be off by orders of magnitude;
+    over 60 noisy realisations the std of d0 and k must match sqrt(diag(cov)) within ~35 %.
+    """
+    p = scaled(TRUE, 1e-3, 1e3, -1.0)
+    d = np.linspace(0.8, 5.0, 60) * 1e-3
+    fits = [fit_unit(d, synthetic(p, d, noise=5.0 * 1e3, seed=s), model="logistic4", max_sigma_mm=1.0)
+            for s in range(60)]
+    est = np.array([[f.params.v_max, f.params.k_per_mm, f.params.d0_mm, f.params.epsilon] for f in fits])
+    predicted = np.sqrt(np.diag(np.mean([f.covariance for f in fits], axis=0)))
+    np.testing.assert_allclose(est.std(axis=0, ddof=1), predicted, rtol=0.35)
+
+
+def test_band_is_where_sigma_is_within_tolerance_and_inside_measured_range() -> None:
+    """σ_d <= tol inside the band; just outside it (where not at the range edge) σ_d > tol;
+    the band's readings are the curve at its ends; the band never leaves the measured distances."""
+    d = np.linspace(0.5, 4.0, 60)
+    u = fit_unit(d, synthetic(TRUE, d, noise=2.0, seed=1), model="logistic4", max_sigma_mm=0.05)
+    b = u.band
+    assert d.min() <= b.gap_near_mm < b.gap_far_mm <= d.max()
+    inside = np.linspace(b.gap_near_mm, b.gap_far_mm, 200)
+    assert np.all(u.sigma_gap_mm(inside) <= 0.05 + 1e-9)
+    assert b.gap_far_mm < d.max()  # the far plateau is flat enough to end the band
+    assert u.sigma_gap_mm(b.gap_far_mm + 0.01) > 0.05
+    ends = sorted(float(x) for x in u.reading_from_gap(np.array([b.gap_near_mm, b.gap_far_mm])))
+    assert (b.v_low, b.v_high) == pytest.approx(tuple(ends))
+    # sigma is smallest near the steep middle, and grows toward the plateau
+    assert u.sigma_gap_mm(TRUE.d0_mm) < u.sigma_gap_mm(3.5)
+
+
+def test_tighter_tolerance_gives_narrower_band() -> None:
+    d = np.linspace(0.5, 4.5, 60)
+    v = synthetic(TRUE, d, noise=2.0, seed=2)
+    wide = fit_unit(d, v, max_sigma_mm=0.1).band
+    narrow = fit_unit(d, v, max_sigma_mm=0.02).band
+    assert wide.gap_near_mm <= narrow.gap_near_mm < narrow.gap_far_mm <= wide.gap_far_mm
+    assert narrow.gap_far_mm - narrow.gap_near_mm < wide.gap_far_mm - wide.gap_near_mm
+
+
+_BAND_UNIT = fit_unit(np.linspace(0.5, 4.5, 60), synthetic(TRUE, np.linspace(0.5, 4.5, 60), 1.0, 4))
+
+
+@given(st.floats(0.0, 1.0))
+def test_round_trip_inside_band(u: float) -> None:
+    """Inside the valid band gap -> reading -> gap is the identity, and band readings map into band gaps."""
+    b = _BAND_UNIT.band
+    gap = b.gap_near_mm + u * (b.gap_far_mm - b.gap_near_mm)
+    back = float(_BAND_UNIT.gap_from_reading(_BAND_UNIT.reading_from_gap(gap)))
+    assert back == pytest.approx(gap, abs=1e-9)
+    v = b.v_low + u * (b.v_high - b.v_low)
+    g = float(gap_from_reading(v, _BAND_UNIT.params))
+    assert b.gap_near_mm - 1e-9 <= g <= b.gap_far_mm + 1e-9
+
+
+def peaked(d: np.ndarray, peak_mm: float, floor_fraction: float) -> np.ndarray:
+    """The logistic beyond ``peak_mm``; below it the reading falls linearly to ``floor_fraction`` of the
+    peak value at contact (light diffusing through tissue, SPEC §7)."""
+    v = reading_from_gap(d, TRUE)
+    v_peak = float(reading_from_gap(peak_mm, TRUE))
+    near = d < peak_mm
+    v[near] = v_peak * (floor_fraction + (1 - floor_fraction) * d[near] / peak_mm)
+    return v
+
+
+@pytest.mark.parametrize("model", ["logistic3", "logistic4"])
+def test_near_field_peak_is_cut(model: str) -> None:
+    """Readings rise to a peak at 0.6 mm then fall toward contact (45 % of peak at 0): the fit keeps the
+    far branch (larger distance range), records the cut, and its band starts at or beyond the peak."""
+    d = np.linspace(0.0, 5.0, 60)
+    v = peaked(d, 0.6, 0.45) + np.random.default_rng(0).normal(0, 1.0, d.size)
+    u = fit_unit(d, v, model=model)
+    assert 0.5 <= u.excluded_near_mm <= 0.7
+    assert u.band.gap_near_mm >= u.excluded_near_mm
+    assert u.n_points == int(np.sum(d >= u.excluded_near_mm))
+    assert u.distance_mm.size == 60  # all points are kept in the record
+    assert u.params.d0_mm == pytest.approx(2.0, abs=0.02)
+    assert u.r2 > 0.999
+
+
+def test_inverted_near_field_dip_is_cut() -> None:
+    """The same peaked sensor behind an inverting circuit (reading = 1023 - V): a dip, cut the same way."""
+    d = np.linspace(0.0, 5.0, 60)
+    u = fit_unit(d, 1023.0 - peaked(d, 0.6, 0.45), model="logistic4")
+    assert 0.5 <= u.excluded_near_mm <= 0.7
+    assert u.params.k_per_mm == pytest.approx(2.5, rel=0.01)
+
+
+def test_no_cut_without_a_peak() -> None:
+    d = np.linspace(0.8, 5.0, 60)
+    assert fit_unit(d, synthetic(TRUE, d, 1.0)).excluded_near_mm == 0.0
+
+
+def test_repeated_distances_are_fine() -> None:
+    """Several samples per stage position (the usual protocol) fit like one averaged point each."""
+    d = np.repeat(np.linspace(0.8, 5.0, 15), 4)
+    u = fit_unit(d, synthetic(TRUE, d, 1.0), model="logistic4")
+    assert u.params.d0_mm == pytest.approx(2.0, abs=0.02)
+
+
+@pytest.mark.parametrize(("model", "n"), [("logistic3", 3), ("logistic4", 4)])
+def test_too_few_points(model: str, n: int) -> None:
+    d = np.linspace(1, 3, n)
+    with pytest.raises(CalibrationError, match=rf"unit 'u7'.*{n} distinct distance.*{model} needs at least"):
+        fit_unit(d, reading_from_gap(d, TRUE), model=model, name="u7")
+
+
+def test_too_few_distinct_distances() -> None:
+    d = np.array([1.0, 1.0, 2.0, 2.0, 3.0, 3.0])
+    with pytest.raises(CalibrationError, match="3 distinct distance"):
+        fit_unit(d, reading_from_gap(d, TRUE))
+
+
+def test_nan_named() -> None:
+    d = np.linspace(1, 3, 10)
+    v = reading_from_gap(d, TRUE)
+    v[4] = np.nan
+    with pytest.raises(CalibrationError, match=r"unit 'a/b'.*reading\[4\] = nan.*finite"):
+        fit_unit(d, v, name="a/b")
+
+
+def test_flat_signal() -> None:
+    with pytest.raises(CalibrationError, match="flat"):
+        fit_unit(np.linspace(1, 3, 10), np.full(10, 512.0), name="u0")
+
+
+def test_pure_noise_is_refused() -> None:
+    d = np.linspace(1, 3, 40)
+    v = 512 + np.random.default_rng(5).normal(0, 2, 40)
+    with pytest.raises(CalibrationError, match="unit 'u0'"):
+        fit_unit(d, v, model="logistic4")
+
+
+def test_unreachable_tolerance() -> None:
+    d = np.linspace(0.8, 5.0, 60)
+    with pytest.raises(CalibrationError, match=r"at best .* mm.*max_sigma_mm = 1e-06"):
+        fit_unit(d, synthetic(TRUE, d, 5.0), max_sigma_mm=1e-6)
+
+
+def test_bad_arguments() -> None:
+    d = np.linspace(0.8, 5.0, 10)
+    with pytest.raises(CalibrationError, match="model = 'cubic'"):
+        fit_unit(d, reading_from_gap(d, TRUE), model="cubic")
+    with pytest.raises(CalibrationError, match="max_sigma_mm = -1"):
+        fit_unit(d, reading_from_gap(d, TRUE), max_sigma_mm=-1)
+    with pytest.raises(CalibrationError, match="equal length"):
+        fit_unit(d, reading_from_gap(d, TRUE)[:-1])
