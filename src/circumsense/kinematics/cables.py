@@ -163,12 +163,12 @@ def arc_from_lengths_fast(
         return u, phi, mean
     # chord: u = θ sinc(θ/2η) = 2η sin(θ/2η), monotone for θ ∈ [0, ηπ]; invert in closed form
     ratio = u / (2.0 * n_disks)
-    if ratio > 1.0:
+    if ratio > 1.0 + 1e-9:
         raise KinematicsError(
             f"cable_lengths_mm = {list(q)!r}: length differences imply θ·sinc(θ/2η) = {u:.6g} > 2η = "
             f"{2 * n_disks}; no chord-model bend reaches them (check units and cable_radius_mm)"
         )
-    theta = 2.0 * n_disks * math.asin(ratio)
+    theta = 2.0 * n_disks * math.asin(min(ratio, 1.0))  # round-off at θ = ηπ may overshoot 1
     return theta, phi, mean / _sinc(theta / (2.0 * n_disks))
 
 
