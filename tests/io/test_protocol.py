@@ -1,0 +1,359 @@
+"""Wire protocol v1: CRC, encoding, the incremental decoders and their behaviour under corruption."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from circumsense.errors import FrameError
+from circumsense.io.protocol import (
+    MAX_CHANNELS,
+    SYNC,
+    AutoDecoder,
+    CounterUnwrapper,
+    CsvLineDecoder,
+    FrameDecoder,
+    StreamFormat,
+    WireFrame,
+    crc16_ccitt_false,
+    encode_frame,
+    frame_length,
+)
+
+Key = tuple[int | None, int | None, tuple[int, ...]]
+
+
+def key(f: WireFrame) -> Key:
+    return (f.seq, f.device_t_us, tuple(int(v) for v in f.readings_counts))
+
+
+def feed_chunks(dec: FrameDecoder | CsvLineDecoder | AutoDecoder, data: bytes, cuts: list[int]) -> list[WireFrame]:
+    out: list[WireFrame] = []
+    prev = 0
+    for c in [*sorted({min(max(c, 0), len(data)) for c in cuts}), len(data)]:
+        out += dec.feed(data[prev:c])
+        prev = c
+    return out
+
+
+# -- CRC ---------------------------------------------------------------------------------------------
+
+
+def test_crc_catalogue_check_value() -> None:
+    """CRC-16/CCITT-FALSE("123456789") = 0x29B1 (Greg Cook's CRC catalogue, CRC-16/IBM-3740)."""
+    assert crc16_ccitt_false(b"123456789") == 0x29B1
+
+
+def test_crc_of_empty_is_init_and_chunks_chain() -> None:
+    """No data leaves the init value 0xFFFF; CRC(a + b) = CRC(b, init=CRC(a))."""
+    assert crc16_ccitt_false(b"") == 0xFFFF
+    assert crc16_ccitt_false(b"6789", crc16_ccitt_false(b"12345")) == 0x29B1
+
+
+def test_crc_matches_bitwise_reference() -> None:
+    """Against a bit-by-bit implementation written from the definition (poly 0x1021, MSB first)."""
+
+    def ref(data: bytes) -> int:
+        crc = 0xFFFF
+        for b in data:
+            crc ^= b << 8
+            for _ in range(8):
+                crc = ((crc << 1) ^ 0x1021) & 0xFFFF if crc & 0x8000 else (crc << 1) & 0xFFFF
+        return crc
+
+    rng = np.random.default_rng(1)
+    for n in (1, 2, 7, 31, 64):
+        data = rng.integers(0, 256, n).astype(np.uint8).tobytes()
+        assert crc16_ccitt_false(data) == ref(data)
+
+
+# -- encoding ----------------------------------------------------------------------------------------
+
+
+def test_encode_layout_by_hand() -> None:
+    """seq 0x0102, t 0x0A0B0C0D µs, readings [1, 1023]: fields at the documented offsets, LE."""
+    b = encode_frame(0x0102, 0x0A0B0C0D, [1, 1023])
+    assert len(b) == frame_length(2) == 16
+    assert b[:10] == bytes([0xA5, 0x5A, 1, 2, 0x02, 0x01, 0x0D, 0x0C, 0x0B, 0x0A])
+    assert b[10:14] == bytes([0x01, 0x00, 0xFF, 0x03])
+    assert int.from_bytes(b[14:16], "little") == crc16_ccitt_false(b[2:14])
+
+
+@pytest.mark.parametrize(
+    ("args", "match"),
+    [
+        ((0, 0, []), "shape"),
+        ((0, 0, [0] * 27), "shape"),
+        ((0, 0, [1024]), "0..1023"),
+        ((0, 0, [-1]), "0..1023"),
+        ((0, 0, [1.5]), "whole"),
+        ((65536, 0, [1]), "seq"),
+        ((0, 2**32, [1]), "device_t_us"),
+    ],
+)
+def test_encode_rejects_what_the_wire_cannot_carry(args: tuple[int, int, list[float]], match: str) -> None:
+    with pytest.raises(FrameError, match=match):
+        encode_frame(*args)
+
+
+# -- binary decoder ----------------------------------------------------------------------------------
+
+
+frame_fields = st.tuples(
+    st.integers(0, 0xFFFF),
+    st.integers(0, 0xFFFFFFFF),
+    st.lists(st.integers(0, 1023), min_size=1, max_size=MAX_CHANNELS),
+)
+
+
+@given(st.lists(frame_fields, min_size=1, max_size=20), st.lists(st.integers(0, 2000), max_size=8))
+def test_round_trip_any_chunking(fields: list[tuple[int, int, list[int]]], cuts: list[int]) -> None:
+    """Encoded frames decode to themselves, in order, however the stream is cut; offsets are exact."""
+    frames = [encode_frame(s, t, r) for s, t, r in fields]
+    stream = b"".join(frames)
+    dec = FrameDecoder()
+    out = feed_chunks(dec, stream, cuts)
+    assert [key(f) for f in out] == [(s, t, tuple(r)) for s, t, r in fields]
+    assert [f.offset for f in out] == list(np.cumsum([0] + [len(f) for f in frames[:-1]]))
+    assert all(f.readings_counts.dtype == np.float64 for f in out)
+    assert dec.frames_ok == len(fields) and dec.errors == 0 and dec.resync_bytes == 0
+
+
+def test_leading_garbage_is_skipped_and_counted() -> None:
+    """7 bytes of noise (with a lone 0xA5 at the end) before a frame: 7 resync bytes, frame found."""
+    f = encode_frame(5, 50, [10, 20])
+    dec = FrameDecoder()
+    out = dec.feed(b"\x00\x01\x02\xff\x5a\x33\xa5")
+    assert out == [] and dec.resync_bytes == 6  # the trailing 0xA5 is kept: it may start a sync
+    out = dec.feed(f)
+    assert [key(x) for x in out] == [(5, 50, (10, 20))]
+    assert dec.resync_bytes == 7 and out[0].offset == 7
+
+
+def test_corrupt_crc_is_counted_never_yielded_and_next_frame_recovered() -> None:
+    """One flipped reading bit: the CRC fails (CRC-16 catches all single-bit errors); the next frame decodes."""
+    a, b = bytearray(encode_frame(1, 10, [100, 200])), encode_frame(2, 20, [300, 400])
+    a[11] ^= 0x01
+    dec = FrameDecoder()
+    out = dec.feed(bytes(a) + b)
+    assert [key(x) for x in out] == [(2, 20, (300, 400))]
+    assert dec.crc_errors == 1 and dec.resync_bytes == len(a)
+
+
+@pytest.mark.parametrize(
+    ("offset", "value", "counter"),
+    [(2, 2, "version_errors"), (3, 0, "header_errors"), (3, 27, "header_errors")],
+)
+def test_impossible_header_is_corruption(offset: int, value: int, counter: str) -> None:
+    """Version ≠ 1 or n_channels outside 1..26 (with a *valid* CRC) is refused and counted."""
+    body = bytearray(encode_frame(1, 1, [1, 2, 3])[2:-2])
+    body[offset - 2] = value
+    bad = SYNC + bytes(body) + crc16_ccitt_false(body).to_bytes(2, "little")
+    dec = FrameDecoder()
+    out = dec.feed(bad + encode_frame(2, 2, [4]))
+    assert [key(x) for x in out] == [(2, 2, (4,))]
+    assert getattr(dec, counter) == 1
+
+
+def test_reading_above_1023_with_valid_crc_is_refused() -> None:
+    """Bits 10-15 must be zero: 1024 in a CRC-valid frame counts a range error and yields nothing."""
+    body = bytearray(encode_frame(1, 1, [1, 2])[2:-2])
+    body[8:10] = (1024).to_bytes(2, "little")
+    bad = SYNC + bytes(body) + crc16_ccitt_false(body).to_bytes(2, "little")
+    dec = FrameDecoder()
+    assert dec.feed(bad) == []
+    assert dec.range_errors == 1 and dec.frames_ok == 0
+
+
+def test_expected_channels_filters_and_validates() -> None:
+    dec = FrameDecoder(expected_channels=2)
+    out = dec.feed(encode_frame(1, 1, [1, 2, 3]) + encode_frame(2, 2, [4, 5]))
+    assert [key(x) for x in out] == [(2, 2, (4, 5))] and dec.header_errors == 1
+    with pytest.raises(FrameError, match="expected_channels"):
+        FrameDecoder(expected_channels=0)
+
+
+def test_sync_inside_payload_does_not_lose_frames() -> None:
+    """Readings 0x5AA5 would be > 1023, but seq/time may hold A5 5A: a false sync is skipped, the frame kept."""
+    f = encode_frame(0x5AA5, 0xA55AA55A, [0xA5, 0x5A])
+    dec = FrameDecoder()
+    out = dec.feed(f + f)
+    assert [key(x) for x in out] == [(0x5AA5, 0xA55AA55A, (0xA5, 0x5A))] * 2
+
+
+@given(st.binary(max_size=600), st.lists(st.integers(0, 600), max_size=6))
+def test_random_bytes_never_crash_and_buffer_stays_bounded(data: bytes, cuts: list[int]) -> None:
+    """Arbitrary input: no exception, every byte either skipped, held (< one frame) or part of a frame."""
+    dec = FrameDecoder()
+    out = feed_chunks(dec, data, cuts)
+    held = len(dec._pending)
+    assert held < frame_length(MAX_CHANNELS)
+    used = sum(frame_length(f.n_channels) for f in out)
+    assert dec.resync_bytes + held + used == len(data)
+
+
+# -- the fuzz property: mutated valid streams --------------------------------------------------------
+
+
+MUTATIONS = ("flip", "insert", "delete", "truncate", "garbage_head")
+
+
+def damage(rng: np.random.Generator, frames: list[bytes], kinds: list[str]) -> tuple[bytes, list[bool]]:
+    """Apply ``kinds`` of damage at random places; return the stream and which frames stay untouched.
+
+    Each byte carries the index of the frame it came from (-1 for junk), so a frame is
+    "touched" when one of its bytes is flipped or deleted, junk lands inside it, or it is cut.
+    """
+    data = bytearray(b"".join(frames))
+    owner = [i for i, f in enumerate(frames) for _ in f]
+    touched = [False] * len(frames)
+    for kind in kinds:
+        if not data:
+            break
+        pos = int(rng.integers(len(data)))
+        if kind == "flip":
+            data[pos] ^= 1 << int(rng.integers(8))
+            if owner[pos] >= 0:
+                touched[owner[pos]] = True
+        elif kind == "insert":
+            junk = rng.integers(0, 256, int(rng.integers(1, 21))).astype(np.uint8).tobytes()
+            if pos > 0 and owner[pos - 1] >= 0 and owner[pos - 1] == owner[pos]:
+                touched[owner[pos]] = True
+            data[pos:pos] = junk
+            owner[pos:pos] = [-1] * len(junk)
+        elif kind in ("delete", "truncate"):
+            end = pos + int(rng.integers(1, 21)) if kind == "delete" else len(data)
+            for o in owner[pos:end]:
+                if o >= 0:
+                    touched[o] = True
+            del data[pos:end]
+            del owner[pos:end]
+        else:
+            junk = rng.integers(0, 256, int(rng.integers(1, 41))).astype(np.uint8).tobytes()
+            data[0:0] = junk
+            owner[0:0] = [-1] * len(junk)
+    return bytes(data), [not t for t in touched]
+
+
+def random_frames(rng: np.random.Generator, count: int, n_ch: int) -> list[bytes]:
+    seq0 = int(rng.integers(0, 2**16))
+    t0 = int(rng.integers(0, 2**32))
+    return [
+        encode_frame((seq0 + i) & 0xFFFF, (t0 + 10_000 * i) & 0xFFFFFFFF, rng.integers(0, 1024, n_ch))
+        for i in range(count)
+    ]
+
+
+def check_damaged_stream(frames: list[bytes], data: bytes, intact: list[bool], cuts: list[int]) -> None:
+    """The fuzz oracle, shared with benchmarks/bench_protocol_fuzz.py."""
+    sent = [key(FrameDecoder().feed(f)[0]) for f in frames]
+    dec = FrameDecoder()
+    got = [key(f) for f in feed_chunks(dec, data, cuts) + dec.flush()]
+    assert set(got) <= set(sent), "a frame that was never sent intact was yielded"
+    remaining = got
+    for w, ok in zip(sent, intact, strict=True):  # untouched frames, in order, as a subsequence
+        if ok:
+            assert w in remaining, f"intact frame {w} not recovered"
+            remaining = remaining[remaining.index(w) + 1 :]
+
+
+@settings(max_examples=2000)
+@given(
+    st.integers(0, 2**32 - 1),
+    st.integers(1, 8),
+    st.integers(2, 12),
+    st.lists(st.sampled_from(MUTATIONS), min_size=1, max_size=3),
+    st.lists(st.integers(0, 500), max_size=5),
+)
+def test_fuzz_damaged_streams(seed: int, n_ch: int, count: int, kinds: list[str], cuts: list[int]) -> None:
+    """Bit flips, insertions, deletions, truncation, leading garbage, any chunking:
+
+    - never an exception;
+    - every yielded frame is one that was sent (never a corrupted one: CRC-16 catches all
+      bursts <= 16 bits, longer damage slips through with p <~ 2**-16 per damaged frame,
+      which this deterministic run does not meet; the benchmark reports the rate);
+    - every frame untouched by the damage is recovered (resynchronisation), in order.
+    """
+    rng = np.random.default_rng(seed)
+    frames = random_frames(rng, count, n_ch)
+    data, intact = damage(rng, frames, kinds)
+    check_damaged_stream(frames, data, intact, cuts)
+
+
+# -- CSV ---------------------------------------------------------------------------------------------
+
+
+def test_csv_lines_decode_and_lock_channel_count() -> None:
+    """First (possibly partial) line skipped; CRLF, tabs and spaces accepted; wrong counts rejected."""
+    dec = CsvLineDecoder()
+    text = b"98,530\n512,498,530,601\r\n1\t2 3;4\n\n5,6,7\nhello\n1023,0,0,1024\n9,9,9,9\n"
+    out = dec.feed(text)
+    assert [key(f) for f in out] == [
+        (None, None, (512, 498, 530, 601)),
+        (None, None, (1, 2, 3, 4)),
+        (None, None, (9, 9, 9, 9)),
+    ]
+    assert dec.n_channels == 4 and dec.line_errors == 3
+    assert out[0].offset == 7
+
+
+def test_csv_chunked_equals_whole_and_overlong_garbage_is_dropped() -> None:
+    text = b"x\n" + b"".join(f"{i},{1023 - i}\n".encode() for i in range(50))
+    whole = [key(f) for f in CsvLineDecoder().feed(text)]
+    assert len(whole) == 50
+    dec = CsvLineDecoder()
+    parts = [key(f) for k in range(0, len(text), 3) for f in dec.feed(text[k : k + 3])]
+    assert parts == whole
+    dec = CsvLineDecoder(skip_first_line=False, max_line_len=16)
+    assert dec.feed(b"1" * 100) == [] and len(dec._pending) == 0
+    assert [key(f) for f in dec.feed(b"111\n5,6\n")] == [(None, None, (5, 6))]
+    assert dec.line_errors == 1
+
+
+# -- auto-detection ----------------------------------------------------------------------------------
+
+
+def test_auto_locks_binary() -> None:
+    stream = b"\x13\x37" + b"".join(encode_frame(i, i * 10_000, [i, 2 * i]) for i in range(5))
+    dec = AutoDecoder()
+    out = feed_chunks(dec, stream, list(range(0, len(stream), 5)))
+    assert dec.mode is StreamFormat.BINARY and str(dec.mode) == "binary"
+    assert [f.seq for f in out] == [0, 1, 2, 3, 4]
+    assert dec.resync_bytes == 2 and dec.crc_errors == 0 and dec.frames_ok == 5
+
+
+def test_auto_locks_csv_after_three_lines_and_yields_them() -> None:
+    dec = AutoDecoder()
+    assert dec.feed(b"Booting sketch v2\n512,498\n") == []
+    assert dec.mode is StreamFormat.DETECTING
+    out = dec.feed(b"500,490\n")
+    assert out == [] and dec.mode is StreamFormat.DETECTING
+    out = dec.feed(b"501,491\n502,492\n")
+    assert dec.mode is StreamFormat.CSV
+    assert [key(f)[2] for f in out] == [(512, 498), (500, 490), (501, 491), (502, 492)]
+
+
+def test_auto_relocks_when_the_device_changes_format() -> None:
+    dec = AutoDecoder(relock_bytes=64)
+    dec.feed(b"".join(encode_frame(i, i, [1]) for i in range(3)))
+    assert dec.mode is StreamFormat.BINARY
+    csv = b"\n" + b"".join(f"{i},{i}\n".encode() for i in range(200))
+    out = feed_chunks(dec, csv, list(range(0, len(csv), 16)))
+    assert dec.mode is StreamFormat.CSV and dec.relocks == 1
+    assert len(out) > 150 and all(f.n_channels == 2 for f in out)
+
+
+# -- unwrapping --------------------------------------------------------------------------------------
+
+
+@given(st.integers(0, 2**40), st.lists(st.integers(1, 2**15 - 1), min_size=1, max_size=50))
+def test_unwrapper_recovers_monotonic_counter(start: int, steps: list[int]) -> None:
+    """Forward steps below half the modulus are recovered exactly from the wrapped u16 values."""
+    u = CounterUnwrapper(2**16)
+    true = start
+    first = u.unwrap(true % 2**16)
+    for s in steps:
+        true += s
+        assert u.unwrap(true % 2**16) - first == true - start
