@@ -105,11 +105,15 @@ def gap_from_reading(reading: ArrayLike, params: LogisticParams) -> FloatArray:
     >>> float(gap_from_reading(420.0, p))
     1.5
     """
-    v = np.asarray(reading, dtype=np.float64)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = params.v_max / (v - params.epsilon) - 1.0
-        ratio = np.where((ratio > 0.0) & (ratio < np.inf), ratio, np.nan)
-        return np.asarray(params.d0_mm - np.log(ratio) / params.k_per_mm, dtype=np.float64)
+    # ln(v_max / x - 1) = ln((v_max - x) / x) with x = V - epsilon; ufunc ``where=`` skips the
+    # undefined entries (no np.errstate: it costs more than the arithmetic at a few units).
+    x = np.asarray(reading, dtype=np.float64) - params.epsilon
+    num = np.subtract(params.v_max, x)
+    ok = (x > 0.0) & (num > 0.0)
+    ratio = np.full(ok.shape, np.nan)
+    np.divide(num, x, out=ratio, where=ok)
+    np.log(ratio, out=ratio, where=ok)
+    return np.asarray(params.d0_mm - ratio / params.k_per_mm, dtype=np.float64)
 
 
 def slope_from_gap(gap_mm: ArrayLike, params: LogisticParams) -> FloatArray:
