@@ -1,0 +1,242 @@
+"""Front-end electronics, ADC and noise of the sensing units (SPEC §7).
+
+Signal chain per unit, one sample::
+
+    relative response r  ->  V_lin = peak_v[u] r + dark_v[u] + ambient_v      (volts)
+                         ->  V = V_sat tanh(V_lin / V_sat)                      (soft cap near Vcc - 0.3 V)
+                         ->  counts = clip(round(V / V_ref 1024 + n), 0, 1023)  (10-bit ADC, 5 V)
+
+with noise ``n = white + drift + spikes`` in counts: white Gaussian, a
+one-pole (AR(1)) low-pass Gaussian drift below ``drift_cutoff_hz``, and rare
+spikes of random sign. Layout: time series are ``(n_samples, n_units)``.
+
+All randomness comes from the ``numpy.random.Generator`` passed in: the same
+seed gives the same units and the same noise stream.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from circumsense.errors import ConfigError
+from circumsense.messages import FloatArray
+
+
+@dataclass(frozen=True)
+class ElectronicsParams:
+    """Parameters of the front end, ADC and noise; every field is overridable.
+
+    Attributes
+    ----------
+    v_ref_v : float
+        ADC reference, V (Arduino UNO: 5 V, 4.9 mV per count).
+    adc_bits : int
+        ADC resolution, bits (UNO: 10 -> counts 0-1023).
+    saturation_v : float
+        Soft cap of the phototransistor output, V (Vcc - 0.3 V).
+    peak_v_median, peak_v_sigma_ln : float
+        Output at the response peak, V: log-normal across units (median, σ of ln)
+        -- part-to-part gain spread (assumed).
+    peak_v_min, peak_v_max : float
+        Clip of the drawn peak, V, so the peak stays inside the ADC range.
+    dark_v_min, dark_v_max : float
+        Dark current + ambient offset per unit, V, drawn uniformly (assumed).
+    ambient_v : float
+        Extra common ambient-light offset, V (0 in a dark lumen).
+    white_var_counts2 : float
+        Variance of the fast white noise before rounding, counts² (rounding adds
+        ~1/12 count², so the fast variance seen in counts is ~1.14, SPEC §7).
+    drift_var_counts2 : float
+        Stationary variance of the slow drift, counts².
+    drift_cutoff_hz : float
+        -3 dB frequency of the one-pole drift filter, Hz (< 5 Hz, SPEC §7).
+    spike_rate : float
+        Probability that a sample carries a spike (SPEC §7: 0.1-0.5 %).
+    spike_min_counts, spike_max_counts : float
+        Spike magnitude range, counts, uniform, random sign.
+    """
+
+    v_ref_v: float = 5.0
+    adc_bits: int = 10
+    saturation_v: float = 4.7
+    peak_v_median: float = 2.0
+    peak_v_sigma_ln: float = 0.5
+    peak_v_min: float = 0.5
+    peak_v_max: float = 4.0
+    dark_v_min: float = 0.02
+    dark_v_max: float = 0.08
+    ambient_v: float = 0.0
+    white_var_counts2: float = 0.99
+    drift_var_counts2: float = 0.36
+    drift_cutoff_hz: float = 1.0
+    spike_rate: float = 0.002
+    spike_min_counts: float = 5.0
+    spike_max_counts: float = 50.0
+
+    def __post_init__(self) -> None:
+        checks = {
+            "v_ref_v": self.v_ref_v > 0,
+            "adc_bits": 1 <= self.adc_bits <= 24,
+            "saturation_v": 0 < self.saturation_v,
+            "peak_v_median": self.peak_v_median > 0,
+            "peak_v_sigma_ln": self.peak_v_sigma_ln >= 0,
+            "peak_v_min": 0 < self.peak_v_min <= self.peak_v_max,
+            "dark_v_min": 0 <= self.dark_v_min <= self.dark_v_max,
+            "white_var_counts2": self.white_var_counts2 >= 0,
+            "drift_var_counts2": self.drift_var_counts2 >= 0,
+            "drift_cutoff_hz": self.drift_cutoff_hz > 0,
+            "spike_rate": 0 <= self.spike_rate <= 1,
+            "spike_min_counts": 0 <= self.spike_min_counts <= self.spike_max_counts,
+        }
+        for name, ok in checks.items():
+            if not ok:
+                raise ConfigError(f"ElectronicsParams.{name} = {getattr(self, name)!r}: out of range "
+                                  "(see the attribute's documentation)")
+
+    @property
+    def full_scale_counts(self) -> int:
+        """Largest ADC code (1023 for 10 bits)."""
+        return (1 << self.adc_bits) - 1
+
+    @property
+    def counts_per_v(self) -> float:
+        """ADC codes per volt (1024 / 5 V for the UNO)."""
+        return (1 << self.adc_bits) / self.v_ref_v
+
+
+@dataclass(frozen=True)
+class UnitGains:
+    """Static per-unit draws: peak output and dark offset.
+
+    Attributes
+    ----------
+    peak_v : ndarray, shape (n_units,)
+        Output at the response peak before the soft cap, V.
+    dark_v : ndarray, shape (n_units,)
+        Dark + ambient offset, V.
+    """
+
+    peak_v: FloatArray
+    dark_v: FloatArray
+
+    @classmethod
+    def draw(cls, params: ElectronicsParams, n_units: int, rng: np.random.Generator) -> UnitGains:
+        """Draw ``n_units`` units' gains and offsets from ``rng``."""
+        peak = params.peak_v_median * np.exp(params.peak_v_sigma_ln * rng.standard_normal(n_units))
+        peak = np.clip(peak, params.peak_v_min, params.peak_v_max)
+        dark = rng.uniform(params.dark_v_min, params.dark_v_max, n_units)
+        return cls(peak_v=peak, dark_v=dark)
+
+    @property
+    def n_units(self) -> int:
+        return int(self.peak_v.shape[0])
+
+
+def volts_from_response(relative: FloatArray, gains: UnitGains, params: ElectronicsParams) -> FloatArray:
+    """Noise-free output voltage, V, of units seeing ``relative`` response, shape (..., n_units)."""
+    v_lin = gains.peak_v * relative + gains.dark_v + params.ambient_v
+    return params.saturation_v * np.tanh(v_lin / params.saturation_v)
+
+
+def counts_from_volts(volts: FloatArray, noise_counts: FloatArray, params: ElectronicsParams) -> FloatArray:
+    """ADC codes (float array of integers) of ``volts`` plus ``noise_counts``, rounded and clipped."""
+    counts = np.rint(volts * params.counts_per_v + noise_counts)
+    return np.minimum(np.maximum(counts, 0.0), float(params.full_scale_counts))
+
+
+@dataclass
+class NoiseProcess:
+    """Streaming noise generator, counts, shape (n_samples, n_units) per call.
+
+    The drift state carries across calls, so ``next(a)`` then ``next(b)`` is one
+    continuous stream (not bit-identical to ``next(a + b)``: draws are made per
+    call). :meth:`next_one` serves single samples from an internal block.
+    """
+
+    params: ElectronicsParams
+    n_units: int
+    fs_hz: float
+    rng: np.random.Generator
+    block: int = 256
+    _drift: FloatArray = field(init=False, repr=False)
+    _buffer: FloatArray = field(init=False, repr=False)
+    _pos: int = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if not self.fs_hz > 0:
+            raise ConfigError(f"NoiseProcess.fs_hz = {self.fs_hz}: expected a rate > 0 Hz")
+        # Start the drift in its stationary distribution, so no warm-up transient.
+        self._drift = math.sqrt(self.params.drift_var_counts2) * self.rng.standard_normal(self.n_units)
+        self._buffer = np.empty((0, self.n_units))
+        self._pos = 0
+
+    @property
+    def drift_pole(self) -> float:
+        """AR(1) coefficient a = exp(-2π f_c / f_s) of the drift filter."""
+        return math.exp(-2.0 * math.pi * self.params.drift_cutoff_hz / self.fs_hz)
+
+    def next(self, n_samples: int) -> FloatArray:
+        """The next ``n_samples`` noise samples, counts, shape (n_samples, n_units)."""
+        p, n, rng = self.params, self.n_units, self.rng
+        white = math.sqrt(p.white_var_counts2) * rng.standard_normal((n_samples, n))
+        a = self.drift_pole
+        innov = math.sqrt(p.drift_var_counts2 * (1.0 - a * a)) * rng.standard_normal((n_samples, n))
+        drift = np.empty((n_samples, n))
+        x = self._drift
+        # x[k] = a x[k-1] + e[k]: a loop over samples, vectorised over units (cheap per block).
+        for k in range(n_samples):
+            x = a * x + innov[k]
+            drift[k] = x
+        self._drift = x
+        hit = rng.random((n_samples, n)) < p.spike_rate
+        mag = rng.uniform(p.spike_min_counts, p.spike_max_counts, (n_samples, n))
+        sign = np.where(rng.random((n_samples, n)) < 0.5, -1.0, 1.0)
+        return white + drift + np.where(hit, sign * mag, 0.0)
+
+    def next_one(self) -> FloatArray:
+        """The next single noise sample, counts, shape (n_units,)."""
+        if self._pos >= self._buffer.shape[0]:
+            self._buffer = self.next(self.block)
+            self._pos = 0
+        row = self._buffer[self._pos]
+        self._pos += 1
+        return row
+
+
+class Electronics:
+    """Units' electronics with their noise: relative response in, ADC counts out.
+
+    Parameters
+    ----------
+    params : ElectronicsParams
+    n_units : int
+    fs_hz : float
+        Sampling rate, Hz (sets the drift filter's pole).
+    rng : numpy.random.Generator
+        Source of the unit draws (if ``gains`` is None) and of the noise.
+    gains : UnitGains, optional
+        Use these units instead of drawing new ones (e.g. the stage calibrates
+        the very units the live simulation uses).
+    """
+
+    def __init__(self, params: ElectronicsParams, n_units: int, fs_hz: float, rng: np.random.Generator,
+                 gains: UnitGains | None = None) -> None:
+        if gains is not None and gains.n_units != n_units:
+            raise ConfigError(f"Electronics: gains has {gains.n_units} units, expected n_units = {n_units}")
+        self.params = params
+        self.gains = gains if gains is not None else UnitGains.draw(params, n_units, rng)
+        self.noise = NoiseProcess(params, n_units, fs_hz, rng)
+
+    def sample(self, relative: FloatArray) -> FloatArray:
+        """One sample of every unit, counts, shape (n_units,), from responses of shape (n_units,)."""
+        volts = volts_from_response(relative, self.gains, self.params)
+        return counts_from_volts(volts, self.noise.next_one(), self.params)
+
+    def sample_block(self, relative: FloatArray) -> FloatArray:
+        """Consecutive samples, counts, shape (n_samples, n_units), from responses of that shape."""
+        relative = np.asarray(relative, dtype=np.float64)
+        volts = volts_from_response(relative, self.gains, self.params)
+        return counts_from_volts(volts, self.noise.next(relative.shape[0]), self.params)
