@@ -1,0 +1,529 @@
+"""Session recording in MCAP (SPEC §6), written incrementally and readable after a crash.
+
+Channels (JSON messages, ``message_encoding="json"``, JSON Schema'd; every schema
+is in :data:`SCHEMAS` and documented in docs/recording.md)::
+
+    /circumsense/config        once, at start: the Config, so a recording replays alone
+    /circumsense/calibration   once, at start: the Calibration
+    /circumsense/raw_frames    every RawFrame
+    /circumsense/actuation     the cable lengths, whenever they change
+    /circumsense/ranges        filtered readings, gaps, statuses
+    /circumsense/zones         zone per unit
+    /circumsense/map_updates   every MapUpdate
+    /circumsense/truth         the simulator's truth, when there is one
+
+Conventions. Message ``log_time`` is the frame's ``t_s`` in ns (clamped at 0);
+``publish_time`` is host-monotonic ns at writing. Floats are written with
+Python's shortest round-trip ``repr`` and so read back bit-identical; a NaN
+is written as ``null`` and ``±inf`` as the strings ``"inf"``/``"-inf"``.
+
+Crash safety. Chunks are small (``chunk_size``, 64 KiB) and the writer
+flushes the chunk in progress at least every ``flush_interval_s`` (0.5 s) of
+host time, so a process killed with ``kill -9`` leaves a file readable up to
+its last flushed chunk. :class:`RecordingReader` reads records in order with
+mcap's non-seeking :class:`mcap.stream_reader.StreamReader` and stops cleanly
+at a truncated record or a missing footer (``truncated`` tells which).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import math
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+from mcap.exceptions import McapError
+from mcap.records import Channel, Message, Schema
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
+
+from circumsense.config import Config, FilterConfig, RangingConfig, RingConfig, SegmentConfig, ZoneConfig
+from circumsense.errors import RecordingError
+from circumsense.messages import MapUpdate, Ranges, RawFrame, Zone
+
+log = logging.getLogger(__name__)
+
+FORMAT_VERSION = 1
+PREFIX = "/circumsense/"
+TOPICS = ("config", "calibration", "raw_frames", "actuation", "ranges", "zones", "map_updates", "truth")
+
+_NUM = {"type": ["number", "null", "string"], "description": "float; null = NaN, \"inf\"/\"-inf\""}
+_ARR = {"type": "array", "items": _NUM}
+_INTS = {"type": "array", "items": {"type": "integer"}}
+_MAT = {"type": "array", "items": _ARR}
+
+#: JSON Schema of every channel's messages.
+SCHEMAS: dict[str, dict[str, Any]] = {
+    "config": {
+        "title": "circumsense.Config", "type": "object",
+        "description": "The configuration (circumsense.config.Config as nested objects; angles in rad)",
+        "properties": {"format_version": {"type": "integer"}, "config": {"type": "object"}},
+        "required": ["format_version", "config"],
+    },
+    "calibration": {
+        "title": "circumsense.Calibration", "type": "object",
+        "description": "The calibration file's content (docs/calibration.md)",
+        "properties": {"format_version": {"type": "integer"}, "calibration": {}},
+        "required": ["format_version", "calibration"],
+    },
+    "raw_frames": {
+        "title": "circumsense.RawFrame", "type": "object",
+        "properties": {"t_s": _NUM, "seq": {"type": "integer"},
+                       "device_t_us": {"type": ["integer", "null"]},
+                       "readings_counts": _ARR, "cable_lengths_mm": _ARR},
+        "required": ["t_s", "seq", "device_t_us", "readings_counts", "cable_lengths_mm"],
+    },
+    "actuation": {
+        "title": "circumsense.Actuation", "type": "object",
+        "properties": {"t_s": _NUM, "cable_lengths_mm": _ARR},
+        "required": ["t_s", "cable_lengths_mm"],
+    },
+    "ranges": {
+        "title": "circumsense.Ranges", "type": "object",
+        "properties": {"t_s": _NUM, "filtered_counts": _ARR, "gap_mm": _ARR, "status": _INTS},
+        "required": ["t_s", "filtered_counts", "gap_mm", "status"],
+    },
+    "zones": {
+        "title": "circumsense.Zones", "type": "object",
+        "properties": {"t_s": _NUM, "seq": {"type": "integer"}, "zones": _INTS,
+                       "names": {"type": "array", "items": {"type": "string"}},
+                       "units": {"type": "array", "items": {"type": "string"}}},
+        "required": ["t_s", "seq", "zones", "names", "units"],
+    },
+    "map_updates": {
+        "title": "circumsense.MapUpdate", "type": "object",
+        "properties": {"t_s": _NUM, "seq": {"type": "integer"}, "zones": _INTS, "gap_mm": _ARR,
+                       "status": _INTS, "filtered_counts": _ARR, "p_world_sensor_mm": _MAT,
+                       "o_world_sensor": _MAT, "p_world_obstacle_mm": _MAT,
+                       "T_world_disk": {"type": "array", "items": _MAT}, "compute_s": _NUM,
+                       "reasons": {"type": "array", "items": {"type": "string"}}},
+        "required": ["t_s", "seq", "zones", "gap_mm", "status", "filtered_counts", "p_world_sensor_mm",
+                     "o_world_sensor", "p_world_obstacle_mm", "T_world_disk", "compute_s", "reasons"],
+    },
+    "truth": {
+        "title": "circumsense.Truth", "type": "object",
+        "description": "The simulator's ground truth at a frame (fields as circumsense.sim's Truth)",
+        "properties": {"seq": {"type": ["integer", "null"]}, "truth": {}},
+        "required": ["seq", "truth"],
+    },
+}
+
+
+# -- JSON encoding with exact floats ------------------------------------------------------------------
+def _enc_float(x: float) -> float | str | None:
+    if math.isnan(x):
+        return None
+    if math.isinf(x):
+        return "inf" if x > 0 else "-inf"
+    return x
+
+
+def _dec_float(x: Any) -> float:
+    if x is None:
+        return math.nan
+    if isinstance(x, str):
+        return float(x)
+    return float(x)
+
+
+def to_jsonable(obj: Any) -> Any:
+    """Plain JSON types from arrays, dataclasses, enums, paths (floats exact, NaN → None)."""
+    if isinstance(obj, np.ndarray):
+        if obj.dtype.kind == "f":
+            return to_jsonable(obj.tolist())
+        return obj.tolist()
+    if isinstance(obj, bool | None | str):
+        return obj
+    if isinstance(obj, int | np.integer):
+        return int(obj)
+    if isinstance(obj, float | np.floating):
+        return _enc_float(float(obj))
+    if isinstance(obj, dict):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, Path):
+        return str(obj)
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: to_jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if hasattr(obj, "tolist"):
+        return to_jsonable(obj.tolist())
+    return str(obj)
+
+
+def _fnd(values: Any, ndim: int) -> np.ndarray:
+    """Decode a nested list of encoded floats into an ndarray of ``ndim`` dimensions."""
+    def rec(v: Any) -> Any:
+        return [rec(x) for x in v] if isinstance(v, list) else _dec_float(v)
+    arr = np.array(rec(values), dtype=np.float64)
+    if arr.ndim != ndim:
+        arr = arr.reshape((0,) * ndim) if arr.size == 0 else arr
+    return arr
+
+
+def config_to_dict(config: Config) -> dict[str, Any]:
+    """The configuration as plain JSON types (angles in rad, floats exact)."""
+    out: dict[str, Any] = to_jsonable(config)
+    return out
+
+
+def config_from_dict(d: dict[str, Any]) -> Config:
+    """Rebuild a :class:`Config` written by :func:`config_to_dict`."""
+    try:
+        rings = tuple(RingConfig(**{**r, "channels": tuple(r["channels"]),
+                                    "calibration": None if r.get("calibration") is None
+                                    else Path(r["calibration"])}) for r in d["rings"])
+        return Config(
+            segments=tuple(SegmentConfig(**s) for s in d["segments"]),
+            rings=rings,
+            filter=FilterConfig(**d["filter"]),
+            ranging=RangingConfig(**d["ranging"]),
+            zones=ZoneConfig(**d["zones"]),
+            rate_hz=float(d["rate_hz"]),
+            source=str(d.get("source", "<recording>")),
+        )
+    except (KeyError, TypeError) as exc:
+        raise RecordingError(f"/circumsense/config: cannot rebuild the configuration ({exc!r})") from None
+
+
+def calibration_to_dict(calibration: Any) -> Any:
+    """The calibration as JSON types, via its own ``to_dict`` when it has one."""
+    if calibration is None:
+        return None
+    for name in ("to_dict", "as_dict"):
+        fn = getattr(calibration, name, None)
+        if callable(fn):
+            return to_jsonable(fn())
+    return to_jsonable(calibration)
+
+
+def calibration_from_dict(d: Any) -> Any:
+    """Rebuild the :class:`~circumsense.calibration.Calibration` of a recording (``None`` if absent)."""
+    if d is None:
+        return None
+    from circumsense.calibration import calibration_from_dict as rebuild
+
+    return rebuild(d, file="/circumsense/calibration")
+
+
+def frame_to_dict(frame: RawFrame) -> dict[str, Any]:
+    return {"t_s": _enc_float(frame.t_s), "seq": int(frame.seq),
+            "device_t_us": None if frame.device_t_us is None else int(frame.device_t_us),
+            "readings_counts": to_jsonable(frame.readings_counts),
+            "cable_lengths_mm": to_jsonable(frame.cable_lengths_mm)}
+
+
+def frame_from_dict(d: dict[str, Any]) -> RawFrame:
+    return RawFrame(t_s=_dec_float(d["t_s"]), seq=int(d["seq"]),
+                    readings_counts=_fnd(d["readings_counts"], 1),
+                    cable_lengths_mm=_fnd(d["cable_lengths_mm"], 1),
+                    device_t_us=None if d.get("device_t_us") is None else int(d["device_t_us"]))
+
+
+def update_to_dict(u: MapUpdate) -> dict[str, Any]:
+    return {"t_s": _enc_float(u.t_s), "seq": int(u.seq), "zones": to_jsonable(u.zones),
+            "gap_mm": to_jsonable(u.gap_mm), "status": to_jsonable(u.status),
+            "filtered_counts": to_jsonable(u.filtered_counts),
+            "p_world_sensor_mm": to_jsonable(u.p_world_sensor_mm),
+            "o_world_sensor": to_jsonable(u.o_world_sensor),
+            "p_world_obstacle_mm": to_jsonable(u.p_world_obstacle_mm),
+            "T_world_disk": to_jsonable(u.T_world_disk), "compute_s": _enc_float(u.compute_s),
+            "reasons": list(u.reasons)}
+
+
+def update_from_dict(d: dict[str, Any]) -> MapUpdate:
+    return MapUpdate(
+        t_s=_dec_float(d["t_s"]), seq=int(d["seq"]),
+        zones=np.asarray(d["zones"], dtype=np.int8), gap_mm=_fnd(d["gap_mm"], 1),
+        status=np.asarray(d["status"], dtype=np.int8), filtered_counts=_fnd(d["filtered_counts"], 1),
+        p_world_sensor_mm=_fnd(d["p_world_sensor_mm"], 2), o_world_sensor=_fnd(d["o_world_sensor"], 2),
+        p_world_obstacle_mm=_fnd(d["p_world_obstacle_mm"], 2), T_world_disk=_fnd(d["T_world_disk"], 3),
+        compute_s=_dec_float(d["compute_s"]), reasons=tuple(d.get("reasons", ())))
+
+
+def updates_equal(a: MapUpdate, b: MapUpdate) -> bool:
+    """Bit-identical map updates (NaN equal to NaN), ignoring ``compute_s`` (host timing)."""
+    if a.t_s != b.t_s and not (math.isnan(a.t_s) and math.isnan(b.t_s)):
+        return False
+    if a.seq != b.seq or tuple(a.reasons) != tuple(b.reasons):
+        return False
+    for name in ("zones", "gap_mm", "status", "filtered_counts", "p_world_sensor_mm", "o_world_sensor",
+                 "p_world_obstacle_mm", "T_world_disk"):
+        x, y = np.asarray(getattr(a, name)), np.asarray(getattr(b, name))
+        if x.shape != y.shape or not np.array_equal(x, y, equal_nan=x.dtype.kind == "f"):
+            return False
+    return True
+
+
+def _ns(t_s: float) -> int:
+    return int(t_s * 1e9) if math.isfinite(t_s) and t_s > 0 else 0
+
+
+class Recorder:
+    """Write a session to an MCAP file, incrementally (see the module docstring).
+
+    Parameters
+    ----------
+    path : str or Path
+        Output ``.mcap`` file (overwritten).
+    config : Config
+        Written first on ``/circumsense/config``.
+    calibration : Calibration or None
+        Written on ``/circumsense/calibration``.
+    chunk_size : int
+        Bytes of messages per chunk before it is closed.
+    flush_interval_s : float
+        Longest host time between flushes of the chunk in progress.
+    """
+
+    def __init__(self, path: str | Path, config: Config, calibration: Any = None, *,
+                 chunk_size: int = 64 * 1024, flush_interval_s: float = 0.5) -> None:
+        self.path = Path(path)
+        try:
+            self._file: IO[bytes] = open(self.path, "wb")
+        except OSError as exc:
+            raise RecordingError(f"{self.path}: cannot create the recording ({exc.strerror})") from None
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        self._writer.start(profile="", library="circumsense")
+        self._channels: dict[str, int] = {}
+        for topic in TOPICS:
+            schema_id = self._writer.register_schema(
+                name=SCHEMAS[topic]["title"], encoding="jsonschema",
+                data=json.dumps(SCHEMAS[topic]).encode())
+            self._channels[topic] = self._writer.register_channel(
+                topic=PREFIX + topic, message_encoding="json", schema_id=schema_id)
+        self.config = config
+        self.unit_names = config.unit_names()
+        self.flush_interval_s = flush_interval_s
+        self._last_flush = time.monotonic()
+        self._last_q: np.ndarray | None = None
+        self._seq: dict[str, int] = dict.fromkeys(TOPICS, 0)
+        self._closed = False
+        self.counts: dict[str, int] = dict.fromkeys(TOPICS, 0)
+        t0 = time.monotonic()
+        self._write("config", t0, {"format_version": FORMAT_VERSION, "config": config_to_dict(config)})
+        self._write("calibration", t0, {"format_version": FORMAT_VERSION,
+                                        "calibration": calibration_to_dict(calibration)})
+        self.flush()
+
+    def _write(self, topic: str, t_s: float, payload: dict[str, Any]) -> None:
+        if self._closed:
+            raise RecordingError(f"{self.path}: the recorder is closed")
+        data = json.dumps(payload, allow_nan=False, separators=(",", ":")).encode()
+        self._writer.add_message(channel_id=self._channels[topic], log_time=_ns(t_s), data=data,
+                                 publish_time=time.monotonic_ns(), sequence=self._seq[topic])
+        self._seq[topic] += 1
+        self.counts[topic] += 1
+        now = time.monotonic()
+        if now - self._last_flush >= self.flush_interval_s:
+            self.flush()
+
+    def write_frame(self, frame: RawFrame) -> None:
+        """Record a raw frame (and its actuation when it changed)."""
+        self._write("raw_frames", frame.t_s, frame_to_dict(frame))
+        q = frame.cable_lengths_mm
+        if self._last_q is None or q.shape != self._last_q.shape or not np.array_equal(q, self._last_q):
+            self._last_q = np.array(q, copy=True)
+            self._write("actuation", frame.t_s, {"t_s": _enc_float(frame.t_s),
+                                                 "cable_lengths_mm": to_jsonable(q)})
+
+    def write_update(self, update: MapUpdate, ranges: Ranges | None = None) -> None:
+        """Record a map update, its zones, and (if given) the ranges it came from."""
+        if ranges is not None:
+            self._write("ranges", ranges.t_s, {"t_s": _enc_float(ranges.t_s),
+                                               "filtered_counts": to_jsonable(ranges.filtered_counts),
+                                               "gap_mm": to_jsonable(ranges.gap_mm),
+                                               "status": to_jsonable(ranges.status)})
+        self._write("zones", update.t_s, {"t_s": _enc_float(update.t_s), "seq": int(update.seq),
+                                          "zones": to_jsonable(update.zones),
+                                          "names": [Zone(int(z)).name for z in update.zones],
+                                          "units": self.unit_names[: update.n_units]})
+        self._write("map_updates", update.t_s, update_to_dict(update))
+
+    def write_truth(self, t_s: float, truth: Any, seq: int | None = None) -> None:
+        """Record the simulator's truth for the frame ``seq`` at ``t_s``."""
+        self._write("truth", t_s, {"seq": seq, "truth": to_jsonable(truth)})
+
+    def flush(self) -> None:
+        """Close the chunk in progress and push it to the file (the crash-safety point)."""
+        self._writer.flush()
+        self._last_flush = time.monotonic()
+
+    def close(self) -> None:
+        """Write the summary and footer; idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        self._writer.finish()
+        self._file.close()
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class RecordingReader:
+    """Read back a recording, tolerating a truncated end (a killed recorder).
+
+    Parameters
+    ----------
+    path : str or Path
+        An ``.mcap`` file written by :class:`Recorder`.
+
+    Attributes
+    ----------
+    config : Config
+    calibration : Calibration, dict or None
+        Rebuilt with ``Calibration.from_dict`` when available.
+    truncated : bool
+        Set after a full pass if the file ended before its footer.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        if not self.path.is_file():
+            raise RecordingError(f"{self.path}: no such recording")
+        self.truncated = False
+        cfg = next(self.messages("config"), None)
+        if cfg is None:
+            raise RecordingError(f"{self.path}: /circumsense/config: no configuration message; "
+                                 "expected one at the start of a circumsense recording")
+        if cfg.get("format_version") != FORMAT_VERSION:
+            raise RecordingError(f"{self.path}: /circumsense/config: format_version = "
+                                 f"{cfg.get('format_version')!r}: expected {FORMAT_VERSION}")
+        self.config = config_from_dict(cfg["config"])
+        cal = next(self.messages("calibration"), None)
+        self.calibration_dict = None if cal is None else cal.get("calibration")
+        self.calibration = calibration_from_dict(self.calibration_dict)
+
+    def messages(self, topic: str | None = None) -> Iterator[Any]:
+        """Decoded JSON payloads of one topic (short name, e.g. ``"raw_frames"``), or ``(topic, payload)``."""
+        for name, payload in self._iter(None if topic is None else PREFIX + topic):
+            yield payload if topic is not None else (name, payload)
+
+    def _iter(self, topic: str | None) -> Iterator[tuple[str, Any]]:
+        channels: dict[int, str] = {}
+        try:
+            f = open(self.path, "rb")
+        except OSError as exc:
+            raise RecordingError(f"{self.path}: cannot open ({exc.strerror})") from None
+        footer_seen = False
+        with f:
+            try:
+                for record in StreamReader(f, skip_magic=False).records:
+                    if isinstance(record, Channel):
+                        channels[record.id] = record.topic
+                    elif isinstance(record, Message):
+                        name = channels.get(record.channel_id)
+                        if name is not None and (topic is None or name == topic):
+                            try:
+                                payload = json.loads(record.data)
+                            except ValueError:
+                                raise RecordingError(f"{self.path}: {name} message {record.sequence}: "
+                                                     "not valid JSON") from None
+                            yield name, payload
+                    elif isinstance(record, Schema):
+                        continue
+                    elif type(record).__name__ == "Footer":
+                        footer_seen = True
+            except (McapError, EOFError, ValueError, OSError) as exc:
+                if isinstance(exc, RecordingError):
+                    raise
+                log.info("%s: recording ends early (%s); read up to the last complete chunk", self.path, exc)
+            except Exception as exc:  # a half-written chunk may fail inside decompression
+                log.info("%s: recording ends early (%r)", self.path, exc)
+        self.truncated = not footer_seen
+
+    def frames(self) -> Iterator[RawFrame]:
+        """Every recorded raw frame, in order."""
+        for d in self.messages("raw_frames"):
+            yield frame_from_dict(d)
+
+    def map_updates(self) -> Iterator[MapUpdate]:
+        """Every recorded map update, in order."""
+        for d in self.messages("map_updates"):
+            yield update_from_dict(d)
+
+    def truth(self) -> Iterator[tuple[int | None, Any]]:
+        """``(seq, truth dict)`` for every recorded truth message."""
+        for d in self.messages("truth"):
+            yield d.get("seq"), d.get("truth")
+
+
+@dataclasses.dataclass(frozen=True)
+class ReplayHealth:
+    """Health of a replay: how far it got."""
+
+    frames_ok: int
+    connected: bool
+    last_frame_age_s: float
+    mode: str = "replay"
+    truncated: bool = False
+
+
+class ReplaySource:
+    """A :class:`~circumsense.io.source.Source` yielding a recording's raw frames.
+
+    Parameters
+    ----------
+    path : str or Path
+        The recording.
+    pace : {"recorded", "fast"}
+        ``"recorded"`` reproduces the recorded inter-frame times on the host clock;
+        ``"fast"`` yields frames as fast as they are read.
+    """
+
+    def __init__(self, path: str | Path, pace: str = "fast") -> None:
+        if pace not in ("recorded", "fast"):
+            raise RecordingError(f"pace = {pace!r}: expected \"recorded\" or \"fast\"")
+        self.reader = RecordingReader(path)
+        self.config = self.reader.config
+        self.calibration = self.reader.calibration
+        self.pace = pace
+        self._it = self.reader.frames()
+        self._n = 0
+        self._done = False
+        self._t0_host: float | None = None
+        self._t0_rec = 0.0
+        self._last_host = -math.inf
+
+    def read(self, timeout_s: float | None = None) -> RawFrame | None:
+        """Next frame (``None`` at the end); with ``pace="recorded"`` waits for its time."""
+        if self._done:
+            return None
+        frame = next(self._it, None)
+        if frame is None:
+            self._done = True
+            return None
+        if self.pace == "recorded":
+            now = time.monotonic()
+            if self._t0_host is None:
+                self._t0_host, self._t0_rec = now, frame.t_s
+            wait = self._t0_host + (frame.t_s - self._t0_rec) - now
+            if wait > 0:
+                time.sleep(wait)
+        self._n += 1
+        self._last_host = time.monotonic()
+        return frame
+
+    def __iter__(self) -> Iterator[RawFrame]:
+        while True:
+            frame = self.read()
+            if frame is None:
+                return
+            yield frame
+
+    def health(self) -> ReplayHealth:
+        return ReplayHealth(frames_ok=self._n, connected=not self._done,
+                            last_frame_age_s=time.monotonic() - self._last_host,
+                            truncated=self.reader.truncated)
+
+    def close(self) -> None:
+        self._done = True

@@ -1,0 +1,51 @@
+"""Shared builders for the io tests."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from circumsense.messages import MapUpdate, RawFrame
+
+
+def make_frame(i: int, n_channels: int = 4) -> RawFrame:
+    """A frame with awkward floats (not exactly representable in decimal) and a NaN channel."""
+    readings = np.array([512.0 + i, 1 / 3 + i, np.nan, 1023.0])[:n_channels]
+    return RawFrame(t_s=0.1 + i * 0.01, seq=i, readings_counts=readings,
+                    cable_lengths_mm=np.array([60.0, 60.0 - i * 1e-3, 60.0 + np.pi]),
+                    device_t_us=10_000 * i)
+
+
+def make_update(i: int, n_units: int = 4) -> MapUpdate:
+    rng = np.random.default_rng(i)
+    gap = rng.uniform(0, 5, n_units)
+    gap[0] = np.nan
+    p_obs = rng.normal(size=(n_units, 3))
+    p_obs[0] = np.nan
+    return MapUpdate(
+        t_s=0.1 + i * 0.01, seq=i,
+        zones=np.array([0, 1, 2, 3][:n_units], dtype=np.int8),
+        gap_mm=gap, status=np.array([0, 1, 2, 3][:n_units], dtype=np.int8),
+        filtered_counts=rng.uniform(0, 1023, n_units),
+        p_world_sensor_mm=rng.normal(size=(n_units, 3)),
+        o_world_sensor=rng.normal(size=(n_units, 3)),
+        p_world_obstacle_mm=p_obs,
+        T_world_disk=rng.normal(size=(1, 4, 4)),
+        compute_s=1e-5, reasons=("no reading", "", "", ""),
+    )
+
+
+def wait_for(pred, timeout_s: float = 5.0) -> bool:
+    """Poll ``pred`` until true or ``timeout_s`` passes (a wait, not a timing assertion)."""
+    import time
+
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(0.005)
+    return bool(pred())
+
+
+def readings_for(seq: int, n: int = 4) -> np.ndarray:
+    """Deterministic 10-bit readings for frame ``seq``."""
+    return (np.arange(n) * 101 + seq * 7) % 1024

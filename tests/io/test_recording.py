@@ -1,0 +1,170 @@
+"""MCAP recording: read back by mcap's own reader, exact floats, crash tolerance (docs/recording.md)."""
+
+from __future__ import annotations
+
+import json
+import math
+import struct
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from io_fakes import make_frame, make_update
+from mcap.reader import make_reader
+
+from circumsense.config import load_config
+from circumsense.errors import RecordingError
+from circumsense.io.recording import (
+    PREFIX,
+    TOPICS,
+    Recorder,
+    RecordingReader,
+    ReplaySource,
+    config_from_dict,
+    config_to_dict,
+    frame_from_dict,
+    frame_to_dict,
+    updates_equal,
+)
+from circumsense.messages import RawFrame
+
+
+def _bits(a: np.ndarray) -> list[int]:
+    return [struct.unpack("<Q", struct.pack("<d", float(x)))[0] for x in np.asarray(a).ravel()]
+
+
+def _record(path, n: int) -> None:
+    cfg = load_config()
+    with Recorder(path, cfg, None) as rec:
+        for i in range(n):
+            rec.write_frame(make_frame(i))
+            rec.write_update(make_update(i))
+            rec.write_truth(0.1 + i * 0.01, {"gap_mm": [1.0, 2.0, math.nan, 4.0]}, seq=i)
+
+
+def test_mcap_reader_sees_every_channel_and_count(tmp_path) -> None:
+    """mcap's own SeekingReader: summary lists all eight topics with JSON Schema, counts match."""
+    path = tmp_path / "r.mcap"
+    _record(path, 25)
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None
+        topics = {ch.topic: ch for ch in summary.channels.values()}
+        assert set(topics) == {PREFIX + t for t in TOPICS}
+        counts = {summary.channels[cid].topic: n
+                  for cid, n in summary.statistics.channel_message_counts.items()}
+        assert counts[PREFIX + "raw_frames"] == 25
+        assert counts[PREFIX + "map_updates"] == 25
+        assert counts[PREFIX + "zones"] == 25
+        assert counts[PREFIX + "truth"] == 25
+        assert counts[PREFIX + "config"] == 1
+        assert counts[PREFIX + "calibration"] == 1
+        # cable lengths change every frame in make_frame, so actuation is written each time
+        assert counts[PREFIX + "actuation"] == 25
+        for ch in summary.channels.values():
+            assert ch.message_encoding == "json"
+            assert summary.schemas[ch.schema_id].encoding == "jsonschema"
+            json.loads(summary.schemas[ch.schema_id].data)
+        n = sum(1 for _ in reader.iter_messages(topics=[PREFIX + "raw_frames"]))
+        assert n == 25
+
+
+def test_round_trip_frames_updates_config_exactly(tmp_path) -> None:
+    path = tmp_path / "r.mcap"
+    _record(path, 10)
+    rd = RecordingReader(path)
+    assert rd.config == load_config()
+    frames = list(rd.frames())
+    assert len(frames) == 10
+    for i, fr in enumerate(frames):
+        ref = make_frame(i)
+        assert _bits(fr.readings_counts) == _bits(ref.readings_counts)  # NaN and 1/3 exact
+        assert _bits(fr.cable_lengths_mm) == _bits(ref.cable_lengths_mm)
+        assert fr.t_s == ref.t_s and fr.seq == ref.seq and fr.device_t_us == ref.device_t_us
+    ups = list(rd.map_updates())
+    assert all(updates_equal(u, make_update(i)) for i, u in enumerate(ups))
+    assert not updates_equal(ups[0], ups[1])
+    truth = list(rd.truth())
+    assert truth[3][0] == 3 and truth[3][1]["gap_mm"][2] is None  # NaN written as null
+    assert not rd.truncated
+
+
+@given(st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=1, max_size=8))
+def test_frame_json_float_round_trip_is_bit_exact(values: list[float]) -> None:
+    """Every float64 (NaN → null, ±inf → strings) survives JSON encoding bit for bit."""
+    frame = RawFrame(t_s=1.5, seq=7, readings_counts=np.array(values), cable_lengths_mm=np.array(values))
+    back = frame_from_dict(json.loads(json.dumps(frame_to_dict(frame), allow_nan=False)))
+    exp = [b if not math.isnan(v) else None for v, b in zip(values, _bits(np.array(values)), strict=True)]
+    got = [b if not math.isnan(v) else None for v, b in zip(back.readings_counts, _bits(back.readings_counts),
+                                                            strict=True)]
+    assert got == exp
+
+
+def test_config_round_trip_keeps_radians_and_paths() -> None:
+    cfg = load_config()
+    assert config_from_dict(json.loads(json.dumps(config_to_dict(cfg)))) == cfg
+
+
+@pytest.mark.parametrize("keep", [0.1, 0.3, 0.5, 0.999])
+def test_truncated_file_reads_up_to_last_complete_chunk(tmp_path, keep: float) -> None:
+    """A file cut anywhere (a kill -9 before the footer) reads as a prefix of the frames, no exception."""
+    path = tmp_path / "full.mcap"
+    cfg = load_config()
+    with Recorder(path, cfg, None, chunk_size=2048) as rec:
+        for i in range(300):
+            rec.write_frame(make_frame(i))
+    data = path.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: int(len(data) * keep)])
+    rd = RecordingReader(cut)
+    frames = list(rd.frames())
+    assert rd.truncated
+    assert [f.seq for f in frames] == list(range(len(frames)))
+    # the summary at the end is a small share of the file: cutting at half loses frames, but at
+    # most about the chunk in progress (2 KiB ~ 12 frames) more than the bytes cut
+    assert int(300 * keep) - 30 <= len(frames) <= 300
+    if keep <= 0.5:
+        assert len(frames) < 300
+
+
+def test_reader_errors_name_the_file(tmp_path) -> None:
+    with pytest.raises(RecordingError, match="no such recording"):
+        RecordingReader(tmp_path / "missing.mcap")
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"not an mcap file at all")
+    with pytest.raises(RecordingError, match=r"junk\.mcap.*config"):
+        RecordingReader(junk)
+
+
+def test_replay_source_yields_the_recorded_frames(tmp_path) -> None:
+    path = tmp_path / "r.mcap"
+    _record(path, 12)
+    src = ReplaySource(path, pace="fast")
+    seqs = [f.seq for f in src]
+    assert seqs == list(range(12))
+    assert src.read(0.0) is None
+    assert src.health().frames_ok == 12
+    src.close()
+    with pytest.raises(RecordingError, match="pace"):
+        ReplaySource(path, pace="slow")
+
+
+def test_replay_recorded_pace_waits_the_recorded_intervals(tmp_path, monkeypatch) -> None:
+    """With pace="recorded" the source sleeps so frame k is due k * 10 ms after the first.
+
+    time.sleep is replaced by a fake clock advance, so this checks the schedule, not the machine.
+    """
+    import circumsense.io.recording as recording
+
+    now = [100.0]
+    monkeypatch.setattr(recording.time, "monotonic", lambda: now[0])
+    monkeypatch.setattr(recording.time, "sleep", lambda s: now.__setitem__(0, now[0] + s))
+    path = tmp_path / "r.mcap"
+    _record(path, 10)
+    src = ReplaySource(path, pace="recorded")
+    due = []
+    for _ in src:
+        due.append(now[0] - 100.0)
+    np.testing.assert_allclose(due, [0.01 * k for k in range(10)], atol=1e-9)

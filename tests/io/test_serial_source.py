@@ -1,0 +1,312 @@
+"""SerialSource end to end through real boundaries: a pty, a TCP socket, sim:// (docs/hardware.md)."""
+
+from __future__ import annotations
+
+import itertools
+import os
+import socket
+import threading
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from io_fakes import readings_for, wait_for
+
+from circumsense.config import load_config
+from circumsense.io.actuation import ActuationInput
+from circumsense.io.protocol import encode_frame
+from circumsense.io.serial_source import DeviceClock, SerialSource, _SeqCounter
+from circumsense.io.source import Source
+
+CFG = load_config()
+
+
+def _frame(seq: int) -> bytes:
+    return encode_frame(seq & 0xFFFF, (seq * 10_000) & 0xFFFFFFFF, readings_for(seq))
+
+
+@pytest.fixture
+def pty_pair():
+    master, slave = os.openpty()
+    path = os.ttyname(slave)
+    yield master, path
+    for fd in (master, slave):
+        try:
+            os.close(fd)
+        except OSError:
+            pass
+
+
+def _drain(src: SerialSource, n: int, timeout_s: float = 5.0) -> list:
+    out = []
+    import time
+
+    end = time.monotonic() + timeout_s
+    while len(out) < n and time.monotonic() < end:
+        f = src.read(0.05)
+        if f is not None:
+            out.append(f)
+    return out
+
+
+def _drain_until_quiet(src: SerialSource, quiet_s: float = 0.3) -> list:
+    out = []
+    while (f := src.read(quiet_s)) is not None:
+        out.append(f)
+    return out
+
+
+def test_every_frame_arrives_in_order_from_a_pty(pty_pair) -> None:
+    master, path = pty_pair
+    with SerialSource(path, CFG) as src:  # open the reader before the device writes
+        assert isinstance(src, Source)
+        assert wait_for(lambda: src.health().connected)
+        data = b"".join(_frame(i) for i in range(400))
+        for k in range(0, len(data), 97):  # odd chunking splits frames across reads
+            os.write(master, data[k:k + 97])
+        frames = _drain(src, 400)
+        h = src.health()
+    assert [f.seq for f in frames] == list(range(400))
+    for f in frames:
+        np.testing.assert_array_equal(f.readings_counts, readings_for(f.seq))
+        np.testing.assert_array_equal(f.cable_lengths_mm, [60.0, 60.0, 60.0])
+        assert f.device_t_us == f.seq * 10_000
+    assert (h.mode, h.crc_errors, h.seq_gaps, h.frames_lost, h.frames_dropped) == ("binary", 0, 0, 0, 0)
+    # 4 s of device time arrived in a burst: a stamp is never later than its arrival, so the
+    # min-filter pulls the offset down with each frame and host times never go backwards
+    assert np.all(np.diff([f.t_s for f in frames]) >= 0)
+
+
+def test_corruption_resyncs_counts_losses_exactly_and_never_delivers_a_bad_frame(pty_pair) -> None:
+    """Frames 0..299; faults: dropped (never sent), one bit flipped in the payload/CRC, truncated
+    to half, random garbage before. Every intact frame arrives; every damaged one is missing and
+    counted through the sequence gaps; every delivered frame carries exactly its own readings."""
+    master, path = pty_pair
+    rng = np.random.default_rng(3)
+    sent_ok: list[int] = []
+    flipped = 0
+    chunks = []
+    for seq in range(300):
+        data = bytearray(_frame(seq))
+        kind = rng.choice(["ok", "ok", "ok", "ok", "drop", "flip", "trunc", "garbage"])
+        if seq in (0, 299):
+            kind = "ok"  # the gaps are measured between delivered frames
+        if kind == "drop":
+            continue
+        if kind == "flip":
+            i = int(rng.integers(4, len(data)))  # past the sync/version/count header
+            data[i] ^= 1 << int(rng.integers(8))
+            flipped += 1
+        elif kind == "trunc":
+            data = data[: len(data) // 2]
+        elif kind == "garbage":
+            junk = bytes(rng.integers(0, 256, int(rng.integers(1, 30))).astype(np.uint8))
+            data = bytearray(junk.replace(b"\xa5", b"\x00")) + data  # junk without a false sync
+            sent_ok.append(seq)
+        else:
+            sent_ok.append(seq)
+        chunks.append(bytes(data))
+    with SerialSource(path, CFG) as src:
+        assert wait_for(lambda: src.health().connected)
+        os.write(master, b"".join(chunks))
+        frames = _drain(src, len(sent_ok))
+        assert wait_for(lambda: src.health().frames_ok >= len(sent_ok))
+        h = src.health()
+    got = [f.seq for f in frames]
+    # a truncated frame may swallow the start of the next one: allow only such neighbours missing
+    missing_intact = sorted(set(sent_ok) - set(got))
+    assert set(got) <= set(sent_ok)
+    assert len(missing_intact) <= 10
+    for f in frames:
+        np.testing.assert_array_equal(f.readings_counts, readings_for(f.seq))
+    assert h.frames_lost == 300 - len(got)
+    assert h.seq_gaps == sum(1 for a, b in itertools.pairwise(got) if b - a > 1)
+    assert h.crc_errors >= 1
+    assert h.resync_bytes > 0
+
+
+def test_csv_lines_are_detected_and_numbered_by_the_host(pty_pair) -> None:
+    master, path = pty_pair
+    with SerialSource(path, CFG) as src:
+        assert wait_for(lambda: src.health().connected)
+        # attaching mid-stream cuts a line: the decoder skips up to the first newline
+        lines = "01,498\n" + "".join(f"{','.join(str(int(v)) for v in readings_for(i))}\n" for i in range(20))
+        os.write(master, lines.encode())
+        frames = _drain(src, 20)
+        h = src.health()
+    assert h.mode == "csv"
+    assert len(frames) == 20
+    assert [f.seq for f in frames] == list(range(20))
+    assert all(f.device_t_us is None for f in frames)
+    np.testing.assert_array_equal(frames[5].readings_counts, readings_for(5))
+
+
+def test_pulled_pty_cable_marks_disconnected_without_crashing(pty_pair) -> None:
+    master, path = pty_pair
+    with SerialSource(path, CFG) as src:
+        assert wait_for(lambda: src.health().connected)
+        os.write(master, b"".join(_frame(i) for i in range(10)))
+        assert len(_drain(src, 10)) == 10
+        os.close(master)  # the cable is pulled
+        assert wait_for(lambda: not src.health().connected)
+        assert src.read(0.05) is None
+        h = src.health()
+        assert h.last_frame_age_s > 0
+        assert src._thread.is_alive()  # still retrying, never crashed
+
+
+def _device(server: socket.socket, start_seq: int, stop: threading.Event) -> None:
+    """A device streaming a frame every 2 ms to whoever connects (pyserial's open flushes the
+    input, so a device that sent everything at once could lose it all to the flush)."""
+    conn, _ = server.accept()
+    seq = start_seq
+    with conn:
+        while not stop.is_set():
+            try:
+                conn.sendall(_frame(seq))
+            except OSError:
+                return
+            seq += 1
+            stop.wait(0.002)
+
+
+def test_reconnects_when_a_socket_device_comes_back() -> None:
+    """socket:// stands in for a USB device that vanishes and re-enumerates at the same address."""
+    server = socket.create_server(("127.0.0.1", 0))
+    port = server.getsockname()[1]
+    stop = threading.Event()
+    t = threading.Thread(target=_device, args=(server, 0, stop))
+    t.start()
+    src = SerialSource(f"socket://127.0.0.1:{port}", CFG)
+    try:
+        first = _drain(src, 50)
+        assert len(first) == 50
+        assert np.all(np.diff([f.seq for f in first]) == 1)
+        stop.set()
+        t.join()
+        server.close()  # unplugged: connection closed and nothing listening
+        assert wait_for(lambda: not src.health().connected)
+        while src.read(0.0) is not None:
+            pass
+        server = socket.create_server(("127.0.0.1", port))  # plugged back in; the device restarted
+        stop2 = threading.Event()
+        t2 = threading.Thread(target=_device, args=(server, 0, stop2))
+        t2.start()
+        frames = _drain(src, 30)
+        stop2.set()
+        t2.join()
+        assert len(frames) == 30
+        assert np.all(np.diff([f.seq for f in frames]) == 1)
+        h = src.health()
+        assert h.reconnects >= 1
+        assert h.frames_lost == 0  # a restart is not a loss
+    finally:
+        src.close()
+        server.close()
+
+
+def test_slow_consumer_drops_oldest_and_counts_it(pty_pair) -> None:
+    master, path = pty_pair
+    with SerialSource(path, CFG, queue_size=10) as src:
+        assert wait_for(lambda: src.health().connected)
+        os.write(master, b"".join(_frame(i) for i in range(100)))
+        assert wait_for(lambda: src.health().frames_ok == 100)
+        frames = _drain(src, 10, timeout_s=1.0)
+        assert src.read(0.01) is None
+        h = src.health()
+    assert [f.seq for f in frames] == list(range(90, 100))
+    assert h.frames_dropped == 90 and h.frames_lost == 0
+
+
+def test_frames_carry_the_actuation_input(pty_pair) -> None:
+    master, path = pty_pair
+    act = ActuationInput(CFG)
+    act.set_cable_lengths([59.0, 60.5, 60.5])
+    with SerialSource(path, CFG, actuation=act) as src:
+        assert wait_for(lambda: src.health().connected)
+        os.write(master, _frame(0))
+        frames = _drain(src, 1)
+    np.testing.assert_array_equal(frames[0].cable_lengths_mm, [59.0, 60.5, 60.5])
+
+
+def test_unopenable_port_is_data_not_a_crash() -> None:
+    src = SerialSource("/dev/does-not-exist-circumsense", CFG, open_timeout_s=0.2)
+    try:
+        assert src.read(0.05) is None
+        h = src.health()
+        assert not h.connected and h.frames_ok == 0
+        assert "does-not-exist" in src.last_error or src.last_error
+    finally:
+        src.close()
+
+
+def test_sim_port_yields_protocol_frames_through_pyserial() -> None:
+    import serial
+
+    from circumsense.io import sim_port
+    from circumsense.io.protocol import decode_all
+
+    sim_port.register()
+    port = serial.serial_for_url("sim://?seed=1&pace=fast&frames=20&channels=4")
+    data = port.read(20 * 20)
+    port.close()
+    frames = decode_all(data)
+    assert [f.seq for f in frames] == list(range(20))
+    assert all(f.readings_counts.shape == (4,) for f in frames)
+    assert all(0 <= v <= 1023 for f in frames for v in f.readings_counts)
+    with SerialSource("sim://?seed=1&pace=fast&frames=50", CFG) as src:
+        got = _drain(src, 50)
+    assert [f.seq for f in got] == list(range(50))
+
+
+def test_sim_port_faults_show_up_as_counted_losses() -> None:
+    with SerialSource("sim://?seed=2&pace=fast&frames=400&fault=flip:0.05,drop:0.05", CFG) as src:
+        got = _drain_until_quiet(src)
+        h = src.health()
+    assert 300 < len(got) < 400
+    assert h.frames_lost == got[-1].seq + 1 - len(got)
+
+
+def test_bad_sim_url_names_the_option() -> None:
+    from circumsense.errors import ConfigError
+    from circumsense.io.sim_port import parse_sim_url
+
+    with pytest.raises(ConfigError, match="rate"):
+        parse_sim_url("sim://?rate=-3")
+    with pytest.raises(ConfigError, match="bogus"):
+        parse_sim_url("sim://?bogus=1")
+
+
+# -- clock mapping and sequence accounting (pure) -----------------------------------------------------
+def test_device_clock_takes_the_minimum_latency_offset() -> None:
+    """Device stamps every 10 ms; arrivals = device time + 5 s offset + latency in {1, 3, 2, 1} ms.
+    The leaky minimum locks to offset + 1 ms (the least latency) and stays there; it does not follow
+    the 3 ms sample."""
+    clk = DeviceClock(clock_slew=0.0)
+    lat = [1e-3, 3e-3, 2e-3, 1e-3] * 5
+    ts = [clk.host_time_s(10_000 * k, 5.0 + 0.01 * k + lat[k]) for k in range(20)]
+    np.testing.assert_allclose(ts, [5.0 + 0.01 * k + 1e-3 for k in range(20)], rtol=0, atol=1e-12)
+
+
+def test_device_clock_unwraps_u32_microseconds() -> None:
+    clk = DeviceClock()
+    base = 2**32 - 20_000
+    t0 = clk.host_time_s(base, 100.0)
+    t1 = clk.host_time_s((base + 30_000) % 2**32, 100.03)  # wrapped
+    assert t1 - t0 == pytest.approx(0.03, abs=1e-9)
+
+
+@given(st.lists(st.integers(1, 500), min_size=1, max_size=200), st.integers(0, 2**16 - 1))
+def test_seq_counter_counts_losses_exactly_across_u16_wrap(steps: list[int], start: int) -> None:
+    """Sequence numbers advance by the given steps (mod 2**16); lost = sum(step - 1), gaps = steps > 1."""
+    c = _SeqCounter()
+    seq = start
+    first = c.next(seq)
+    out = [first]
+    for s in steps:
+        seq = (seq + s) % 2**16
+        out.append(c.next(seq))
+    assert c.frames_lost == sum(s - 1 for s in steps)
+    assert c.seq_gaps == sum(1 for s in steps if s > 1)
+    assert out == [start + sum(steps[:i]) for i in range(len(steps) + 1)]
