@@ -126,23 +126,27 @@ def segment_transforms(theta_rad: ArrayLike, phi_rad: ArrayLike, length_mm: Arra
     -------
     T_base_tip : ndarray, shape (n, 4, 4)
     """
-    theta, phi, length = np.broadcast_arrays(
-        np.atleast_1d(np.asarray(theta_rad, dtype=float)),
-        np.atleast_1d(np.asarray(phi_rad, dtype=float)),
-        np.atleast_1d(np.asarray(length_mm, dtype=float)),
-    )
+    theta = np.asarray(theta_rad, dtype=float).reshape(-1)
+    phi = np.asarray(phi_rad, dtype=float).reshape(-1)
+    length = np.asarray(length_mm, dtype=float).reshape(-1)
+    n = max(theta.shape[0], phi.shape[0], length.shape[0])
+    if theta.shape[0] != n:
+        theta = np.broadcast_to(theta, (n,))
     sh = np.sin(0.5 * theta)
     v = 2.0 * sh * sh
     s = np.sin(theta)
     small = np.abs(theta) < SMALL_THETA_RAD
-    safe = np.where(small, 1.0, theta)
-    f1s, f2s = _series_factors(theta)
-    f1 = np.where(small, f1s, v / safe)
-    f2 = np.where(small, f2s, s / safe)
+    if small.any():
+        safe = np.where(small, 1.0, theta)
+        f1s, f2s = _series_factors(theta)
+        f1 = np.where(small, f1s, v / safe)
+        f2 = np.where(small, f2s, s / safe)
+    else:
+        f1, f2 = v / theta, s / theta
     entries = _pose_entries(v, 1.0 - v, s, np.cos(phi), np.sin(phi), f1, f2, length)
-    n = theta.shape[0]
     out = np.zeros((n, 4, 4))
-    out[:, :3, :] = np.stack(entries, axis=-1).reshape(n, 3, 4)
+    # stacking along a new first axis copies contiguous rows; one transposed write fills the poses
+    out[:, :3, :] = np.stack(np.broadcast_arrays(*entries)).T.reshape(n, 3, 4)
     out[:, 3, 3] = 1.0
     return out
 
