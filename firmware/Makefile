@@ -1,0 +1,63 @@
+# circumsense firmware for the Arduino UNO (ATmega328P @ 16 MHz) and its simavr harness.
+#
+#   make                          firmware, 4 channels at 100 Hz -> build/circumsense.elf, .hex
+#   make CHANNELS=2 RATE_HZ=1000  other channel count (1..6 = A0..A5) / rate (31..2000 Hz)
+#   make sim                      the simavr harness -> build/circumsense-sim
+#   make flash PORT=/dev/ttyACM0  upload with avrdude (Arduino bootloader)
+#   make size | clean
+#
+# BUILD_DIR can be overridden to build several configurations side by side.
+
+CHANNELS ?= 4
+RATE_HZ ?= 100
+F_CPU ?= 16000000UL
+PORT ?= /dev/ttyACM0
+BUILD_DIR ?= build
+
+CC_AVR ?= avr-gcc
+OBJCOPY ?= avr-objcopy
+AVR_SIZE ?= avr-size
+CC ?= cc
+
+MCU = atmega328p
+CFLAGS_AVR = -mmcu=$(MCU) -DF_CPU=$(F_CPU) -DCHANNELS=$(CHANNELS) -DRATE_HZ=$(RATE_HZ) \
+	-Os -std=gnu99 -Wall -Wextra -Werror -ffunction-sections -fdata-sections
+LDFLAGS_AVR = -mmcu=$(MCU) -Wl,--gc-sections
+
+SIM_CFLAGS = -O2 -Wall -Wextra -std=gnu99 $(shell pkg-config --cflags simavr 2>/dev/null || echo -I/usr/include/simavr) -I/usr/include
+SIM_LIBS = -lsimavr -lelf -lutil
+
+.PHONY: all sim flash size clean
+
+all: $(BUILD_DIR)/circumsense.elf $(BUILD_DIR)/circumsense.hex
+
+$(BUILD_DIR):
+	mkdir -p $@
+
+# the config stamp rebuilds the firmware when CHANNELS or RATE_HZ change
+$(BUILD_DIR)/config.stamp: FORCE | $(BUILD_DIR)
+	@echo "CHANNELS=$(CHANNELS) RATE_HZ=$(RATE_HZ) F_CPU=$(F_CPU)" > $@.tmp
+	@cmp -s $@.tmp $@ || mv $@.tmp $@
+	@rm -f $@.tmp
+
+$(BUILD_DIR)/circumsense.elf: src/main.c src/crc16.h $(BUILD_DIR)/config.stamp
+	$(CC_AVR) $(CFLAGS_AVR) $(LDFLAGS_AVR) -o $@ src/main.c
+
+$(BUILD_DIR)/circumsense.hex: $(BUILD_DIR)/circumsense.elf
+	$(OBJCOPY) -O ihex -R .eeprom $< $@
+
+sim: $(BUILD_DIR)/circumsense-sim
+
+$(BUILD_DIR)/circumsense-sim: sim/harness.c | $(BUILD_DIR)
+	$(CC) $(SIM_CFLAGS) -o $@ sim/harness.c $(SIM_LIBS)
+
+flash: $(BUILD_DIR)/circumsense.hex
+	avrdude -p m328p -c arduino -P $(PORT) -b 115200 -U flash:w:$<
+
+size: $(BUILD_DIR)/circumsense.elf
+	$(AVR_SIZE) -C --mcu=$(MCU) $<
+
+clean:
+	rm -rf $(BUILD_DIR)
+
+FORCE:

@@ -1,0 +1,343 @@
+/*
+ * circumsense-sim: run the circumsense firmware under simavr with fed ADC voltages.
+ *
+ *   circumsense-sim [options] firmware.elf
+ *
+ *   --seconds S      simulated seconds to run, then exit (default 1.0)
+ *   --mv A,B,...     constant input voltages in mV for ADC0, ADC1, ... (default 0)
+ *   --schedule FILE  schedule lines "t_ms mv0 mv1 ..." ('#' comments); at simulated
+ *                    time t_ms the channels take these voltages; '-' reads stdin
+ *   --pty            bridge the UART to a pseudo-terminal this program owns; its slave
+ *                    path is printed as the first line of stdout. Without --pty the raw
+ *                    UART bytes are written to stdout (binary).
+ *   --wait           (with --pty) wait for a line on stdin before starting, so the
+ *                    reader can open the pty first (opening a port flushes it)
+ *   --realtime       pace simulated time to the wall clock (default: as fast as possible)
+ *   --linger-ms MS   (with --pty) keep the pty open MS ms after the end (default 200)
+ *   --freq HZ        CPU clock (default 16000000)
+ *
+ * Bytes the pty cannot take (no reader, buffer full) are dropped and counted, as on a
+ * real serial line; the program always stops by itself after --seconds.
+ * Diagnostics and simavr's own log go to stderr; stdout carries only data.
+ */
+#define _GNU_SOURCE
+#include <errno.h>
+#include <fcntl.h>
+#include <pty.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+#include <termios.h>
+#include <time.h>
+#include <unistd.h>
+
+#include <simavr/avr_adc.h>
+#include <simavr/avr_uart.h>
+#include <simavr/sim_avr.h>
+#include <simavr/sim_elf.h>
+#include <simavr/sim_irq.h>
+
+#define MAX_CH 8
+#define MAX_STEPS 100000
+
+typedef struct {
+    double t_ms;
+    int mv[MAX_CH];
+    int n;
+} step_t;
+
+static step_t steps[MAX_STEPS];
+static int n_steps;
+
+static int out_fd = -1;
+static unsigned char out_buf[4096];
+static size_t out_len;
+static unsigned long long bytes_out, bytes_dropped;
+
+static void out_flush(void)
+{
+    size_t off = 0;
+    while (off < out_len) {
+        ssize_t w = write(out_fd, out_buf + off, out_len - off);
+        if (w < 0) {
+            if (errno == EINTR) {
+                continue;
+            }
+            /* EAGAIN on a full or unread pty, EPIPE/EIO when the reader is gone: drop */
+            bytes_dropped += out_len - off;
+            break;
+        }
+        off += (size_t)w;
+        bytes_out += (unsigned long long)w;
+    }
+    out_len = 0;
+}
+
+static void uart_out_cb(struct avr_irq_t *irq, uint32_t value, void *param)
+{
+    (void)irq;
+    (void)param;
+    out_buf[out_len++] = (unsigned char)value;
+    if (out_len == sizeof out_buf) {
+        out_flush();
+    }
+}
+
+static void log_to_stderr(avr_t *avr, const int level, const char *fmt, va_list ap)
+{
+    if (!avr || avr->log >= level) {
+        vfprintf(stderr, fmt, ap);
+    }
+}
+
+static int parse_mv_list(const char *s, int *mv)
+{
+    int n = 0;
+    char *end;
+    while (*s && n < MAX_CH) {
+        long v = strtol(s, &end, 10);
+        if (end == s) {
+            return -1;
+        }
+        mv[n++] = (int)v;
+        s = end;
+        if (*s == ',') {
+            s++;
+        } else if (*s) {
+            return -1;
+        }
+    }
+    return n;
+}
+
+static int load_schedule(const char *path)
+{
+    FILE *f = strcmp(path, "-") == 0 ? stdin : fopen(path, "r");
+    char line[1024];
+    int lineno = 0;
+    if (!f) {
+        fprintf(stderr, "circumsense-sim: cannot open schedule %s: %s\n", path, strerror(errno));
+        return -1;
+    }
+    while (fgets(line, sizeof line, f)) {
+        char *p = line, *end;
+        step_t st;
+        lineno++;
+        char *hash = strchr(line, '#');
+        if (hash) {
+            *hash = '\0';
+        }
+        st.t_ms = strtod(p, &end);
+        if (end == p) {
+            continue; /* blank or comment line */
+        }
+        p = end;
+        st.n = 0;
+        for (;;) {
+            long v = strtol(p, &end, 10);
+            if (end == p) {
+                break;
+            }
+            if (st.n == MAX_CH) {
+                fprintf(stderr, "circumsense-sim: %s:%d: more than %d channels\n", path, lineno, MAX_CH);
+                return -1;
+            }
+            st.mv[st.n++] = (int)v;
+            p = end;
+        }
+        if (n_steps == MAX_STEPS) {
+            fprintf(stderr, "circumsense-sim: %s: more than %d schedule lines\n", path, MAX_STEPS);
+            return -1;
+        }
+        if (n_steps > 0 && st.t_ms < steps[n_steps - 1].t_ms) {
+            fprintf(stderr, "circumsense-sim: %s:%d: t_ms %.3f goes backwards\n", path, lineno, st.t_ms);
+            return -1;
+        }
+        steps[n_steps++] = st;
+    }
+    if (f != stdin) {
+        fclose(f);
+    }
+    return 0;
+}
+
+/* simavr's default sleep callback usleep()s through the AVR's idle time, tying the
+ * simulation to the wall clock; we pace it ourselves (--realtime) or not at all. */
+static void no_sleep(avr_t *avr, avr_cycle_count_t how_long)
+{
+    (void)avr;
+    (void)how_long;
+}
+
+static double now_s(void)
+{
+    struct timespec ts;
+    clock_gettime(CLOCK_MONOTONIC, &ts);
+    return (double)ts.tv_sec + 1e-9 * (double)ts.tv_nsec;
+}
+
+static void usage(void)
+{
+    fprintf(stderr,
+            "usage: circumsense-sim [--seconds S] [--mv A,B,..] [--schedule FILE|-] [--pty [--wait]]\n"
+            "                       [--realtime] [--linger-ms MS] [--freq HZ] firmware.elf\n");
+}
+
+int main(int argc, char **argv)
+{
+    double seconds = 1.0;
+    const char *schedule = NULL, *elf = NULL;
+    int use_pty = 0, wait_go = 0, realtime = 0, linger_ms = 200;
+    unsigned long freq = 16000000UL;
+    int mv_const[MAX_CH] = {0};
+    int n_const = 0;
+    int master = -1, slave = -1;
+    char slave_name[256];
+    elf_firmware_t fw;
+    avr_t *avr;
+    avr_irq_t *adc_irq[MAX_CH];
+    int i, next_step = 0;
+
+    for (i = 1; i < argc; i++) {
+        const char *a = argv[i];
+        if (!strcmp(a, "--seconds") && i + 1 < argc) {
+            seconds = atof(argv[++i]);
+        } else if (!strcmp(a, "--mv") && i + 1 < argc) {
+            n_const = parse_mv_list(argv[++i], mv_const);
+            if (n_const < 0) {
+                fprintf(stderr, "circumsense-sim: --mv expects comma-separated integers, got %s\n", argv[i]);
+                return 2;
+            }
+        } else if (!strcmp(a, "--schedule") && i + 1 < argc) {
+            schedule = argv[++i];
+        } else if (!strcmp(a, "--pty")) {
+            use_pty = 1;
+        } else if (!strcmp(a, "--wait")) {
+            wait_go = 1;
+        } else if (!strcmp(a, "--realtime")) {
+            realtime = 1;
+        } else if (!strcmp(a, "--linger-ms") && i + 1 < argc) {
+            linger_ms = atoi(argv[++i]);
+        } else if (!strcmp(a, "--freq") && i + 1 < argc) {
+            freq = strtoul(argv[++i], NULL, 10);
+        } else if (a[0] == '-') {
+            usage();
+            return 2;
+        } else {
+            elf = a;
+        }
+    }
+    if (!elf || seconds <= 0.0) {
+        usage();
+        return 2;
+    }
+    if (schedule && load_schedule(schedule) != 0) {
+        return 2;
+    }
+
+    /* stdout carries data only: keep it for the UART, send every stray printf to stderr */
+    out_fd = dup(STDOUT_FILENO);
+    dup2(STDERR_FILENO, STDOUT_FILENO);
+    avr_global_logger_set(log_to_stderr);
+
+    if (use_pty) {
+        struct termios tio;
+        FILE *o;
+        if (openpty(&master, &slave, slave_name, NULL, NULL) != 0) {
+            perror("circumsense-sim: openpty");
+            return 1;
+        }
+        tcgetattr(slave, &tio);
+        cfmakeraw(&tio);
+        tcsetattr(slave, TCSANOW, &tio);
+        fcntl(master, F_SETFL, fcntl(master, F_GETFL) | O_NONBLOCK);
+        o = fdopen(out_fd, "w");
+        fprintf(o, "%s\n", slave_name);
+        fflush(o);
+        out_fd = master;
+        if (wait_go) {
+            char go[64];
+            if (!fgets(go, sizeof go, stdin)) {
+                /* stdin closed: start anyway */
+            }
+        }
+    }
+
+    memset(&fw, 0, sizeof fw);
+    if (elf_read_firmware(elf, &fw) != 0) {
+        fprintf(stderr, "circumsense-sim: cannot read ELF %s\n", elf);
+        return 1;
+    }
+    avr = avr_make_mcu_by_name("atmega328p");
+    if (!avr) {
+        fprintf(stderr, "circumsense-sim: simavr has no atmega328p core\n");
+        return 1;
+    }
+    avr_init(avr);
+    avr->log = LOG_WARNING;
+    avr_load_firmware(avr, &fw);
+    avr->frequency = (uint32_t)freq;
+    avr->vcc = 5000;
+    avr->avcc = 5000;
+    avr->aref = 5000;
+    avr->sleep = no_sleep;
+
+    {
+        uint32_t flags = 0;
+        avr_ioctl(avr, AVR_IOCTL_UART_GET_FLAGS('0'), &flags);
+        flags &= ~(uint32_t)(AVR_UART_FLAG_STDIO | AVR_UART_FLAG_POLL_SLEEP);
+        avr_ioctl(avr, AVR_IOCTL_UART_SET_FLAGS('0'), &flags);
+    }
+    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT), uart_out_cb,
+                            NULL);
+    for (i = 0; i < MAX_CH; i++) {
+        adc_irq[i] = avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_ADC0 + i);
+        avr_raise_irq(adc_irq[i], (uint32_t)(i < n_const ? mv_const[i] : 0));
+    }
+
+    {
+        const avr_cycle_count_t end = (avr_cycle_count_t)(seconds * (double)freq);
+        const avr_cycle_count_t slice = freq / 1000U; /* 1 ms of simulated time */
+        avr_cycle_count_t next_check = slice;
+        const double t0 = now_s();
+        int state = cpu_Running;
+
+        while (avr->cycle < end) {
+            while (next_step < n_steps &&
+                   (double)avr->cycle >= steps[next_step].t_ms * 1e-3 * (double)freq) {
+                int c;
+                for (c = 0; c < steps[next_step].n; c++) {
+                    avr_raise_irq(adc_irq[c], (uint32_t)steps[next_step].mv[c]);
+                }
+                next_step++;
+            }
+            state = avr_run(avr);
+            if (state == cpu_Done || state == cpu_Crashed) {
+                break;
+            }
+            if (avr->cycle >= next_check) {
+                next_check += slice;
+                if (out_len) {
+                    out_flush();
+                }
+                if (realtime) {
+                    double ahead = (double)avr->cycle / (double)freq - (now_s() - t0);
+                    if (ahead > 0.002) {
+                        usleep((useconds_t)(ahead * 1e6));
+                    }
+                }
+            }
+        }
+        out_flush();
+        fprintf(stderr, "circumsense-sim: ran %.3f s simulated (%llu cycles) in %.3f s, %llu bytes out, %llu dropped%s\n",
+                (double)avr->cycle / (double)freq, (unsigned long long)avr->cycle, now_s() - t0, bytes_out,
+                bytes_dropped, state == cpu_Crashed ? ", CPU CRASHED" : "");
+        if (use_pty) {
+            usleep((useconds_t)linger_ms * 1000U);
+            close(master);
+            close(slave);
+        }
+        avr_terminate(avr);
+        return state == cpu_Crashed ? 1 : 0;
+    }
+}

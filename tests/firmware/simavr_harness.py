@@ -1,0 +1,154 @@
+"""Drive the circumsense firmware under simavr from Python (tests and tools).
+
+The harness (firmware/sim/harness.c, built by ``make -C firmware sim``) runs the
+firmware ELF on a simulated ATmega328P at 16 MHz, feeds the ADC inputs with
+voltages in mV and bridges the UART either to stdout (:func:`run_harness`) or to
+a pseudo-terminal it owns (:func:`harness_pty`).
+
+Typical use::
+
+    from simavr_harness import build, run_harness
+    fw = build(channels=4, rate_hz=100)
+    data = run_harness(fw, [1000, 2000, 3000, 4000], seconds=1.0)   # raw UART bytes
+
+Tests in tests/firmware/ import this module by name (pytest puts their folder on
+``sys.path``); code elsewhere can load it with ``importlib`` from its path.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import tempfile
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+FIRMWARE_DIR = Path(__file__).resolve().parents[2] / "firmware"
+TOOLS = ("make", "avr-gcc", "avr-objcopy", "cc")
+HEADERS = ("/usr/include/simavr/sim_avr.h", "/usr/include/libelf.h")
+
+
+def toolchain_missing() -> str | None:
+    """Why the firmware cannot be built and simulated here, or ``None`` if it can."""
+    missing = [t for t in TOOLS if shutil.which(t) is None]
+    missing += [h for h in HEADERS if not os.path.exists(h)]
+    if missing:
+        return (
+            "AVR toolchain/simavr missing: " + ", ".join(missing) + " (apt-get install gcc-avr avr-libc simavr "
+            "libsimavr-dev libelf-dev make gcc)"
+        )
+    return None
+
+
+@dataclass(frozen=True)
+class Firmware:
+    """A built firmware image and the harness that runs it."""
+
+    elf: Path
+    harness: Path
+    channels: int
+    rate_hz: int
+
+
+def build(channels: int = 4, rate_hz: int = 100, build_dir: Path | None = None) -> Firmware:
+    """Build firmware (CHANNELS, RATE_HZ) and harness with ``make``; a no-op when up to date.
+
+    Each configuration gets its own build directory (default
+    ``firmware/build/sim-c{channels}-r{rate_hz}``).
+    """
+    out = build_dir or FIRMWARE_DIR / "build" / f"sim-c{channels}-r{rate_hz}"
+    cmd = [
+        "make",
+        "-s",
+        "-C",
+        str(FIRMWARE_DIR),
+        f"BUILD_DIR={out}",
+        f"CHANNELS={channels}",
+        f"RATE_HZ={rate_hz}",
+        "all",
+        "sim",
+    ]
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        raise RuntimeError(f"firmware build failed ({' '.join(cmd)}):\n{proc.stdout}\n{proc.stderr}")
+    return Firmware(out / "circumsense.elf", out / "circumsense-sim", channels, rate_hz)
+
+
+def _args(fw: Firmware, voltages_mv: Sequence[int], seconds: float, schedule: str | None, tmp: Path) -> list[str]:
+    args = [str(fw.harness), "--seconds", repr(float(seconds))]
+    if voltages_mv:
+        args += ["--mv", ",".join(str(int(v)) for v in voltages_mv)]
+    if schedule is not None:
+        path = tmp / "schedule.txt"
+        path.write_text(schedule)
+        args += ["--schedule", str(path)]
+    return args
+
+
+def run_harness(
+    fw: Firmware, voltages_mv: Sequence[int], seconds: float, schedule: str | None = None, timeout_s: float = 60.0
+) -> bytes:
+    """Run the firmware for ``seconds`` of simulated time; return every byte its UART sent.
+
+    Parameters
+    ----------
+    voltages_mv : sequence of int
+        Constant input of ADC0, ADC1, ..., mV (0..5000 maps to 0..1023 counts).
+    schedule : str, optional
+        Lines ``"t_ms mv0 mv1 ..."``: from simulated ``t_ms`` on, the channels take
+        these voltages (applied after ``voltages_mv``).
+    """
+    with tempfile.TemporaryDirectory() as tmp:
+        args = [*_args(fw, voltages_mv, seconds, schedule, Path(tmp)), str(fw.elf)]
+        proc = subprocess.run(args, capture_output=True, timeout=timeout_s, check=False)
+    if proc.returncode != 0:
+        raise RuntimeError(f"harness failed ({proc.returncode}): {proc.stderr.decode(errors='replace')}")
+    return proc.stdout
+
+
+@contextmanager
+def harness_pty(
+    fw: Firmware,
+    voltages_mv: Sequence[int],
+    seconds: float,
+    schedule: str | None = None,
+    realtime: bool = True,
+    linger_ms: int = 300,
+) -> Iterator[tuple[str, subprocess.Popen[bytes]]]:
+    """Run the harness on a pseudo-terminal; yield ``(pty_path, process)``.
+
+    The simulation waits until :func:`start` is called on the process (open the
+    port first: opening a port flushes its input). With ``realtime`` the AVR runs
+    at wall-clock speed, as a real UNO would. The process is stopped on exit.
+    """
+    with tempfile.TemporaryDirectory() as tmp:
+        args = _args(fw, voltages_mv, seconds, schedule, Path(tmp))
+        args += ["--pty", "--wait", "--linger-ms", str(linger_ms)]
+        if realtime:
+            args.append("--realtime")
+        args.append(str(fw.elf))
+        proc = subprocess.Popen(args, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+        try:
+            assert proc.stdout is not None
+            path = proc.stdout.readline().decode().strip()
+            if not path.startswith("/dev/"):
+                proc.kill()
+                raise RuntimeError(f"harness did not print a pty path: {path!r}, {proc.stderr.read()!r}")
+            yield path, proc
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+            proc.wait(timeout=10)
+            for stream in (proc.stdin, proc.stdout, proc.stderr):
+                if stream is not None:
+                    stream.close()
+
+
+def start(proc: subprocess.Popen[bytes]) -> None:
+    """Let a :func:`harness_pty` simulation begin."""
+    assert proc.stdin is not None
+    proc.stdin.write(b"go\n")
+    proc.stdin.flush()
