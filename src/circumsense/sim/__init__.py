@@ -1,1 +1,47 @@
-"""sim"""
+"""The simulator: optics, electronics, world geometry, robot motion, motion capture, the source.
+
+:class:`SimSource` is a source like any other (it yields
+:class:`~circumsense.messages.RawFrame`), and, separately, the ground truth of
+every frame (:class:`Truth`). Every part is replaceable: a
+:class:`SensorResponse`, a :class:`Surface`, an :class:`ArcTrajectory`.
+See ``docs/simulator.md`` for the models and their parameters.
+"""
+
+from circumsense.sim.electronics import Electronics, ElectronicsParams, NoiseProcess, UnitGains
+from circumsense.sim.mocap import MocapParams, MocapRecord, interpolate_mocap
+from circumsense.sim.motion import ArcTrajectory, Motion, SlowBendTrajectory, StraightTrajectory
+from circumsense.sim.optics import ReflectiveResponse, SensorResponse
+from circumsense.sim.scenario import Approach, ApproachEvent, ApproachSchedule, demo_scenario
+from circumsense.sim.source import SimSource, Truth
+from circumsense.sim.stage import StagePoints, default_stage_distances, displacement_stage, stability_test
+from circumsense.sim.world import MovingPlate, Plane, Surface, World
+
+__all__ = [
+    "Approach",
+    "ApproachEvent",
+    "ApproachSchedule",
+    "ArcTrajectory",
+    "Electronics",
+    "ElectronicsParams",
+    "MocapParams",
+    "MocapRecord",
+    "Motion",
+    "MovingPlate",
+    "NoiseProcess",
+    "Plane",
+    "ReflectiveResponse",
+    "SensorResponse",
+    "SimSource",
+    "SlowBendTrajectory",
+    "StagePoints",
+    "StraightTrajectory",
+    "Surface",
+    "Truth",
+    "UnitGains",
+    "World",
+    "default_stage_distances",
+    "demo_scenario",
+    "displacement_stage",
+    "interpolate_mocap",
+    "stability_test",
+]

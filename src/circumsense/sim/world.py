@@ -95,13 +95,14 @@ class Plane:
 
 @dataclass(frozen=True)
 class MovingPlate:
-    """A plate facing ``normal`` whose surface passes through ``anchor_mm - s(t) normal``.
+    """A plate facing ``normal`` whose surface passes through ``anchor_mm + s(t) direction``.
 
-    ``standoff_mm(t_s)`` is the offset along ``-normal`` from the anchor, mm; NaN
-    or inf means the plate is absent at that time. With ``normal = -o`` of a unit
-    whose position is the anchor, ``s(t)`` is that unit's gap (at any tilt, the
-    plane passes through the point ``s`` along the ray). ``radius_mm`` = inf is
-    an infinite plane, otherwise a disc centred on the moving surface point.
+    ``standoff_mm(t_s)`` is the offset, mm, along ``direction`` (a unit vector,
+    default ``-normal``); NaN or inf means the plate is absent at that time.
+    With the anchor at a unit's position and ``direction`` its ray ``o``,
+    ``s(t)`` is that unit's gap at any tilt of the normal (the plane passes
+    through the point ``s`` along the ray). ``radius_mm`` = inf is an infinite
+    plane, otherwise a disc centred on the moving surface point.
     """
 
     anchor_mm: FloatArray
@@ -109,10 +110,13 @@ class MovingPlate:
     standoff_mm: Callable[[float], float]
     radius_mm: float = np.inf
     albedo: float = TISSUE_ALBEDO
+    direction: FloatArray | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "anchor_mm", np.asarray(self.anchor_mm, dtype=np.float64).reshape(3))
         object.__setattr__(self, "normal", _unit(self.normal, "MovingPlate.normal"))
+        direction = -self.normal if self.direction is None else _unit(self.direction, "MovingPlate.direction")
+        object.__setattr__(self, "direction", direction)
         if not self.radius_mm > 0:
             raise ConfigError(f"MovingPlate.radius_mm = {self.radius_mm}: expected a radius > 0 mm")
 
@@ -121,7 +125,7 @@ class MovingPlate:
         s = self.standoff_mm(t_s)
         if not np.isfinite(s):
             return None
-        return self.anchor_mm - s * self.normal
+        return self.anchor_mm + s * np.asarray(self.direction)
 
     def intersect(self, t_s: float, p_world: FloatArray, o_world: FloatArray
                   ) -> tuple[FloatArray, FloatArray, FloatArray]:
