@@ -206,3 +206,25 @@ def test_bad_arguments() -> None:
         fit_unit(d, reading_from_gap(d, TRUE), max_sigma_mm=-1)
     with pytest.raises(CalibrationError, match="equal length"):
         fit_unit(d, reading_from_gap(d, TRUE)[:-1])
+
+
+def test_physical_response_shape_is_cut_at_its_peak() -> None:
+    """Not a logistic: the rational reflective profile r(d) = s (a + 2x²)/(1 + x⁴), x = d/d_0, with
+    ρ = 0.45 at contact, s = sqrt(1 - ρ), a = ρ/s, d_0 = d_peak/sqrt(s) has its single maximum at
+    d_peak = 0.6 mm (r'(x) ∝ x(1 - a x² - x⁴) = 0 at x² = s). Scaled to 700 counts over a 25-count floor,
+    60 stage points 0-6 mm (spacing 0.10 mm): the cut lands on the sample nearest the peak
+    (0.61 mm), and the logistic still explains > 99 % of the far branch (paper: mean R² > 0.993).
+    The residual here is model mismatch (the 1/d² tail is not exponential, ~10 counts), not noise, so the
+    band tolerance is loosened to 0.5 mm for logistic3, whose fixed floor fits the tail worst."""
+    rho = 0.45
+    s = np.sqrt(1 - rho)
+    a, d_0 = rho / s, 0.6 / np.sqrt(s)
+    d = np.linspace(0.0, 6.0, 60)
+    x = d / d_0
+    v = 25.0 + 700.0 * s * (a + 2 * x**2) / (1 + x**4) + np.random.default_rng(7).normal(0, 0.4, d.size)
+    for model in ("logistic3", "logistic4"):
+        u = fit_unit(d, v, model=model, max_sigma_mm=0.5)
+        assert u.excluded_near_mm == pytest.approx(d[np.argmin(np.abs(d - 0.6))])
+        assert u.r2 > 0.99
+        assert u.params.k_per_mm < 0
+        assert u.band.gap_near_mm >= u.excluded_near_mm

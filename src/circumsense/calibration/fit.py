@@ -178,6 +178,9 @@ def _monotonic_branch(d: FloatArray, v: FloatArray) -> tuple[slice, float]:
         rebound_far = sign * (ys[i] - (ys[i + 1:].min() if sign > 0 else ys[i + 1:].max()))
         if min(rebound_near, rebound_far) < PEAK_REBOUND_FRACTION * span:
             continue
+        # the running median can shift the extremum by a sample: refine on the raw points nearby
+        lo, hi = max(i - _SMOOTH // 2, 1), min(i + _SMOOTH // 2 + 1, n - 1)
+        i = lo + int(np.argmax(sign * v[lo:hi]))
         if d[-1] - d[i] >= d[i] - d[0]:
             return slice(i, n), float(d[i])
         return slice(0, i + 1), 0.0

@@ -16,7 +16,12 @@ def add_parser(sub: Any) -> None:
         "calibrate", help="fit per-unit calibration curves from (distance, reading) points",
         description="Calibrate the sensing units: fit the logistic curve of paper eq. 6 to each unit's "
         "points and save a calibration file (docs/calibration.md).")
-    p.set_defaults(func=lambda _args: (p.print_help(), 2)[1])
+
+    def _no_action(_args: argparse.Namespace) -> int:
+        p.print_help()
+        return 2
+
+    p.set_defaults(func=_no_action)
     calsub = p.add_subparsers(dest="calibrate_command", metavar="ACTION")
 
     fit = calsub.add_parser(
