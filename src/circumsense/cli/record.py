@@ -1,11 +1,25 @@
-"""`circumsense record` (being written)."""
+"""`circumsense record`: run the pipeline and record raw frames and map updates to MCAP."""
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import Any
+
+from circumsense.cli.run import add_live_options, live
+
+
+def _record(args: argparse.Namespace) -> int:
+    return live(args, args.out)
 
 
 def add_parser(sub: Any) -> None:
-    p: argparse.ArgumentParser = sub.add_parser("record", help="(not yet available)")
-    p.set_defaults(func=None)
+    p: argparse.ArgumentParser = sub.add_parser(
+        "record", help="record a live session (raw frames, map updates, truth on sim://) to MCAP",
+        description="Run the pipeline on a serial port (or sim://) for --seconds and record every raw "
+                    "frame, map update, range and zone, with the config and calibration, to an MCAP "
+                    "file that `circumsense replay` re-runs alone (docs/recording.md).")
+    add_live_options(p)
+    p.add_argument("--seconds", type=float, required=True, help="how long to record")
+    p.add_argument("--out", type=Path, required=True, metavar="FILE.mcap", help="output file")
+    p.set_defaults(func=_record)

@@ -1,11 +1,40 @@
-"""`circumsense replay` (being written)."""
+"""`circumsense replay`: re-run the pipeline on a recording and check the map updates bit for bit."""
 
 from __future__ import annotations
 
 import argparse
+import json
+from pathlib import Path
 from typing import Any
 
 
+def _replay(args: argparse.Namespace) -> int:
+    from circumsense.io.replay import replay_recording
+
+    result = replay_recording(args.file, pace="fast" if args.fast else "recorded",
+                              evaluate=args.summary is not None)
+    print(f"circumsense: replayed {result.frames} frames; {result.compared} recorded map updates compared, "
+          f"{result.mismatches} mismatches"
+          + (" (bit-identical)" if result.mismatches == 0 and result.compared == result.frames else "")
+          + (f"; the recording ends early (truncated), {result.frames} frames read" if result.truncated
+             else ""), flush=True)
+    if args.summary is not None:
+        from circumsense.io.recording import to_jsonable
+
+        doc = to_jsonable(result.summary)
+        args.summary.write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
+        print(f"circumsense: summary written to {args.summary}", flush=True)
+    return 0 if result.mismatches == 0 else 1
+
+
 def add_parser(sub: Any) -> None:
-    p: argparse.ArgumentParser = sub.add_parser("replay", help="(not yet available)")
-    p.set_defaults(func=None)
+    p: argparse.ArgumentParser = sub.add_parser(
+        "replay", help="re-run the pipeline on a recording; check map updates are bit-identical",
+        description="Re-run the pipeline on the recorded raw frames with the recorded config and "
+                    "calibration, compare every map update with the recorded one (exit status 1 on any "
+                    "mismatch), and optionally write summary.json against the recorded ground truth.")
+    p.add_argument("file", type=Path, metavar="FILE.mcap")
+    p.add_argument("--fast", action="store_true", help="as fast as possible (default: recorded pace)")
+    p.add_argument("--summary", type=Path, metavar="OUT.json",
+                   help="write the demo's summary.json figures (needs recorded truth, e.g. from sim://)")
+    p.set_defaults(func=_replay)

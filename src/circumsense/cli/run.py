@@ -1,11 +1,132 @@
-"""`circumsense run` (being written)."""
+"""`circumsense run`: live operation from a serial port (or ``sim://``), with a status line.
+
+Shared by ``record``: :func:`open_live` builds config, calibration, source and
+pipeline from the common options.
+"""
 
 from __future__ import annotations
 
 import argparse
+import urllib.parse
+from pathlib import Path
 from typing import Any
 
 
+def add_live_options(p: argparse.ArgumentParser) -> None:
+    """Options common to ``run`` and ``record``."""
+    p.add_argument("--port", required=True, metavar="URL",
+                   help="pyserial URL: /dev/ttyACM0, a pty path, socket://HOST:PORT, loop://, "
+                        "or sim://?seed=1 (the simulator; see docs/hardware.md)")
+    p.add_argument("--config", type=Path, metavar="FILE", help="configuration TOML (default: shipped)")
+    p.add_argument("--calibration", type=Path, metavar="FILE",
+                   help="calibration JSON (default: the config's, or a stage calibration for sim://)")
+    p.add_argument("--baud", type=int, default=250000, help="baud rate (protocol v1: 250000)")
+    p.add_argument("--actuation-port", type=int, default=None, metavar="UDP_PORT",
+                   help="listen on 127.0.0.1:UDP_PORT for cable lengths, one 'q1,q2,q3' line per "
+                        "datagram (docs/hardware.md); 0 picks a free port")
+    p.add_argument("--quiet", action="store_true", help="no status line")
+
+
+def _sim_seed(url: str) -> int:
+    q = urllib.parse.parse_qs(urllib.parse.urlsplit(url).query)
+    return int(q.get("seed", ["0"])[0])
+
+
+def _sim_url_with_config(url: str, config_path: Path | None) -> str:
+    if config_path is None or "config=" in url:
+        return url
+    sep = "&" if "?" in url else "?"
+    return f"{url}{sep}config={urllib.parse.quote(str(config_path))}"
+
+
+def load_calibration_for(url: str, config: Any, path: Path | None) -> Any:
+    """The calibration to use: ``path``, else the config's file, else (sim:// only) a stage calibration."""
+    from circumsense.calibration import load_calibration
+    from circumsense.errors import CalibrationError
+
+    if path is not None:
+        return load_calibration(path)
+    files = [r.calibration for r in config.rings if r.calibration is not None]
+    if files:
+        if len(set(files)) > 1:
+            raise CalibrationError(f"{config.source}: rings[*].calibration = {sorted(map(str, files))}: "
+                                   "several files; give one combined file with --calibration")
+        return load_calibration(files[0])
+    if url.startswith("sim://"):
+        from circumsense.io.sim_port import calibrate_sim
+
+        return calibrate_sim(config, _sim_seed(url))
+    raise CalibrationError(f"{config.source}: no calibration: give --calibration FILE or set "
+                           "rings[*].calibration (fit one with `circumsense calibrate`)")
+
+
+def open_live(args: argparse.Namespace) -> tuple[Any, Any, Any, Any, Any]:
+    """(config, calibration, source, pipeline, actuation server or None) from the live options."""
+    from circumsense.config import load_config
+    from circumsense.io.actuation import ActuationInput, ActuationServer
+    from circumsense.io.serial_source import SerialSource
+    from circumsense.pipeline import Pipeline
+
+    config = load_config(args.config)
+    url = args.port
+    if url.startswith("sim://"):
+        url = _sim_url_with_config(url, args.config)
+    calibration = load_calibration_for(url, config, args.calibration)
+    pipeline = Pipeline(config, calibration)
+    actuation = server = None
+    if args.actuation_port is not None:
+        actuation = ActuationInput(config)
+        server = ActuationServer(actuation, port=args.actuation_port)
+        print(f"circumsense: cable lengths accepted on udp://127.0.0.1:{server.port}", flush=True)
+    source = SerialSource(url, config, baud=args.baud, actuation=actuation)
+    return config, calibration, source, pipeline, server
+
+
+def live(args: argparse.Namespace, record_path: Path | None) -> int:
+    """Run (and optionally record) until ``--seconds`` pass or Ctrl-C."""
+    import sys
+
+    from circumsense.io.recording import Recorder
+    from circumsense.io.session import run_session
+
+    config, calibration, source, pipeline, server = open_live(args)
+    recorder = Recorder(record_path, config, calibration) if record_path is not None else None
+    interrupted = False
+    try:
+        try:
+            stats = run_session(source, pipeline, seconds=args.seconds, recorder=recorder,
+                                status=None if args.quiet else sys.stderr)
+        except KeyboardInterrupt:
+            interrupted = True
+            stats = None
+    finally:
+        source.close()
+        if server is not None:
+            server.close()
+        if recorder is not None:
+            recorder.close()
+    h = source.health()
+    frames = h.frames_ok if stats is None else stats.frames
+    print(f"circumsense: {frames} frames{' (interrupted)' if interrupted else ''}; link: "
+          f"{h.frames_lost} lost in {h.seq_gaps} gaps, {h.crc_errors} CRC errors, "
+          f"{h.resync_bytes} resync bytes, {h.frames_dropped} dropped, {h.reconnects} reconnects, "
+          f"mode {h.mode}", flush=True)
+    if recorder is not None:
+        print(f"circumsense: recorded {recorder.counts['raw_frames']} frames, "
+              f"{recorder.counts['truth']} truth messages to {record_path}", flush=True)
+    return 0
+
+
+def _run(args: argparse.Namespace) -> int:
+    return live(args, args.record)
+
+
 def add_parser(sub: Any) -> None:
-    p: argparse.ArgumentParser = sub.add_parser("run", help="(not yet available)")
-    p.set_defaults(func=None)
+    p: argparse.ArgumentParser = sub.add_parser(
+        "run", help="live obstacle map from a serial port (or sim://)",
+        description="Read a sensing ring live, run the pipeline and show zones per unit, gaps, frame "
+                    "rate and link health on one status line. Ctrl-C stops cleanly.")
+    add_live_options(p)
+    p.add_argument("--seconds", type=float, default=None, help="stop after this many seconds")
+    p.add_argument("--record", type=Path, metavar="FILE.mcap", help="also record the session")
+    p.set_defaults(func=_run)

@@ -520,6 +520,11 @@ class ReplaySource:
                 return
             yield frame
 
+    @property
+    def exhausted(self) -> bool:
+        """True once every recorded frame has been yielded."""
+        return self._done
+
     def health(self) -> ReplayHealth:
         return ReplayHealth(frames_ok=self._n, connected=not self._done,
                             last_frame_age_s=time.monotonic() - self._last_host,

@@ -28,7 +28,6 @@ The simulated truth of every frame sent is kept on the port object
 from __future__ import annotations
 
 import collections
-import math
 import urllib.parse
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -124,29 +123,44 @@ def parse_sim_url(url: str) -> SimPortOptions:
     return SimPortOptions(**opts)
 
 
-def _sim_readings(config: Config, seed: int, n_channels: int) -> Iterator[tuple[np.ndarray, Any]]:
-    """(counts (n_channels,), truth) per frame: the project simulator if present, else a stand-in."""
+def make_sim_source(config: Config, seed: int) -> Any:
+    """The project simulator on its demo scenario (plates approaching every unit, slow bend)."""
+    from circumsense.sim.scenario import demo_scenario
+    from circumsense.sim.source import SimSource
+
+    world, motion, _schedule = demo_scenario(config, seed)
+    return SimSource(config, world, motion, seed=seed)
+
+
+def calibrate_sim(config: Config, seed: int) -> Any:
+    """A calibration of the very units behind ``sim://?seed=SEED`` (their displacement stage).
+
+    Uses the integrator's ``circumsense.sim.demo.calibrate_on_stage`` when present, so that
+    ``run``/``record`` on ``sim://`` and ``demo`` calibrate alike.
+    """
     try:
-        from circumsense.sim import demo_frames  # type: ignore[attr-defined]
+        from circumsense.sim.demo import calibrate_on_stage  # type: ignore[import-not-found,unused-ignore]
     except ImportError:
-        demo_frames = None
-    if demo_frames is not None:
-        for frame, truth in demo_frames(config, seed=seed):
-            counts = np.asarray(frame.readings_counts, dtype=np.float64)
-            out = np.zeros(n_channels)
-            k = min(n_channels, counts.shape[0])
-            out[:k] = counts[:k]
-            yield out, truth
-        return
-    rng = np.random.default_rng(seed)
-    t = 0.0
-    dt = 1.0 / config.rate_hz
-    phase = rng.uniform(0, 2 * math.pi, n_channels)
+        calibrate_on_stage = None
+    if calibrate_on_stage is not None:
+        return calibrate_on_stage(config, seed)
+    from circumsense.calibration import fit_calibration
+
+    points = make_sim_source(config, seed).stage_points()
+    return fit_calibration(points.distance_mm, points.readings_counts, config.unit_names(),
+                           source=f"sim displacement stage, seed {seed}")
+
+
+def _sim_readings(config: Config, seed: int, n_channels: int) -> Iterator[tuple[np.ndarray, Any]]:
+    """(counts (n_channels,), truth) per frame from the simulator."""
+    sim = make_sim_source(config, seed)
     while True:
-        gap = 2.5 + 2.0 * np.sin(2 * math.pi * 0.2 * t + phase)
-        counts = 200.0 + 600.0 / (1.0 + np.exp(2.0 * (gap - 1.5))) + rng.normal(0.0, 1.0, n_channels)
-        yield counts, {"t_s": t, "gap_mm": gap}
-        t += dt
+        frame, truth = sim.next_frame()
+        counts = np.asarray(frame.readings_counts, dtype=np.float64)
+        out = np.zeros(n_channels)
+        k = min(n_channels, counts.shape[0])
+        out[:k] = counts[:k]
+        yield out, truth
 
 
 class SimDevice:
