@@ -19,7 +19,6 @@ from circumsense.io.recording import Recorder
 from circumsense.io.source import Source
 from circumsense.messages import MapUpdate, Zone
 
-
 _SHORT = {"seq_gaps": "gaps", "frames_lost": "lost", "crc_errors": "crc", "frames_dropped": "dropped"}
 
 
