@@ -44,7 +44,9 @@ def add_parser(sub: Any) -> None:
     fit.set_defaults(func=_run_fit)
 
     # --- `calibrate record` goes here (another engineer): -------------------------------
-    # record = calsub.add_parser("record", help="...")  ->  writes a POINTS.csv that `fit` reads
+    from circumsense.io.calibrate_record import add_record_parser
+
+    add_record_parser(calsub)  # writes a POINTS.csv that `fit` reads
     # -------------------------------------------------------------------------------------
 
 
