@@ -23,6 +23,10 @@ from circumsense.config import Config
 from circumsense.mapping.zones import worst_zone, zones_from_gaps
 from circumsense.messages import FloatArray, IntArray, MapUpdate, Ranges, RangeStatus, Zone
 
+# Plain ints on the hot path: IntEnum attribute access costs more than the arithmetic.
+_UNKNOWN = int(Zone.UNKNOWN)
+_INVALID, _IN_RANGE, _CONTACT = int(RangeStatus.INVALID), int(RangeStatus.IN_RANGE), int(RangeStatus.CONTACT)
+
 _REASON_INVALID = "invalid reading"
 _REASON_STALE = "stale: no fresh reading"
 _REASON_BAND = "out of range, but the calibrated band ends before the warning distance"
@@ -85,15 +89,14 @@ class ObstacleMap:
             Sensor positions (mm) and outward directions in the world frame.
         """
         status = ranges.status
-        valid = status != RangeStatus.INVALID
-        self.last_valid_t_s = np.where(valid, t_s, self.last_valid_t_s)
+        self.last_valid_t_s[status != _INVALID] = t_s
         zones = zones_from_gaps(ranges.gap_mm, status, intrusion_mm=self.intrusion_mm,
                                 warning_mm=self.warning_mm, out_of_range_is_safe=self.oor_is_safe)
-        seen = (status == RangeStatus.IN_RANGE) | (status == RangeStatus.CONTACT)
-        p_obstacle = np.where(seen[:, None], p_world_sensor_mm + ranges.gap_mm[:, None] * o_world_sensor,
-                              np.nan)
-        idx = np.flatnonzero(seen)
-        if idx.size:
+        seen = (status == _IN_RANGE) | (status == _CONTACT)
+        p_obstacle = p_world_sensor_mm + ranges.gap_mm[:, None] * o_world_sensor
+        p_obstacle[~seen] = np.nan
+        if seen.any():
+            idx = np.flatnonzero(seen)
             self._remember(t_s, idx, p_obstacle[idx], -o_world_sensor[idx], ranges.gap_mm[idx])
         update = MapUpdate(
             t_s=t_s, seq=seq, zones=zones, gap_mm=ranges.gap_mm, status=status,
@@ -108,7 +111,8 @@ class ObstacleMap:
     def _remember(self, t_s: float, units: np.ndarray, p: FloatArray, n: FloatArray, gap: FloatArray) -> None:
         cap = self._hist_t.shape[0]
         k = units.shape[0]
-        slots = (self._hist_next + np.arange(k)) % cap
+        start = self._hist_next
+        slots: slice | np.ndarray = slice(start, start + k) if start + k <= cap else (start + np.arange(k)) % cap
         self._hist_t[slots] = t_s
         self._hist_unit[slots] = units
         self._hist_p[slots] = p
@@ -117,10 +121,10 @@ class ObstacleMap:
         self._hist_next = int((self._hist_next + k) % cap)
 
     def _reasons(self, zones: IntArray, status: IntArray) -> tuple[str, ...]:
-        if not (zones == Zone.UNKNOWN).any():
+        if not (zones == _UNKNOWN).any():
             return ()
         return tuple(
-            "" if z != Zone.UNKNOWN else (_REASON_INVALID if s == RangeStatus.INVALID else _REASON_BAND)
+            "" if z != _UNKNOWN else (_REASON_INVALID if s == RangeStatus.INVALID else _REASON_BAND)
             for z, s in zip(zones.tolist(), status.tolist(), strict=True)
         )
 

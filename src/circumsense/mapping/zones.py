@@ -15,6 +15,8 @@ from circumsense.messages import FloatArray, IntArray, RangeStatus, Zone
 #: How bad a zone is, for combining units (a disk's zone is its worst unit's).
 #: ``UNKNOWN`` ranks above ``WARNING``: not knowing may hide an intrusion.
 SEVERITY = np.array([2, 0, 1, 3], dtype=np.int8)  # indexed by Zone value
+_UNKNOWN, _SAFE, _WARNING, _INTRUSION = (int(z) for z in (Zone.UNKNOWN, Zone.SAFE, Zone.WARNING, Zone.INTRUSION))
+_INVALID, _OUT_OF_RANGE = int(RangeStatus.INVALID), int(RangeStatus.OUT_OF_RANGE)
 _ZONE_BY_SEVERITY = np.array([Zone.SAFE, Zone.WARNING, Zone.UNKNOWN, Zone.INTRUSION], dtype=np.int8)
 
 
@@ -39,13 +41,13 @@ def zones_from_gaps(gap_mm: FloatArray, status: IntArray, *, intrusion_mm: float
     ndarray of int8, shape (n_units,)
         :class:`~circumsense.messages.Zone` values.
     """
-    with np.errstate(invalid="ignore"):
-        zone = np.where(gap_mm <= intrusion_mm, Zone.INTRUSION,
-                        np.where(gap_mm <= warning_mm, Zone.WARNING, Zone.SAFE))
-    oor = status == RangeStatus.OUT_OF_RANGE
-    zone = np.where(oor, np.where(out_of_range_is_safe, Zone.SAFE, Zone.UNKNOWN), zone)
-    zone = np.where(status == RangeStatus.INVALID, Zone.UNKNOWN, zone)
-    return zone.astype(np.int8)
+    zone = np.full(gap_mm.shape, _SAFE, dtype=np.int8)
+    zone[gap_mm <= warning_mm] = _WARNING  # NaN compares False
+    zone[gap_mm <= intrusion_mm] = _INTRUSION
+    if out_of_range_is_safe is not True:
+        zone[(status == _OUT_OF_RANGE) & ~np.asarray(out_of_range_is_safe)] = _UNKNOWN
+    zone[status == _INVALID] = _UNKNOWN
+    return zone
 
 
 def worst_zone(zones: IntArray) -> Zone:

@@ -83,12 +83,12 @@ def plot_map(path: str | Path, config: Config, update: MapUpdate, backbone_world
             ax.scatter(*q, color=color, s=40, marker="x")
             ax.add_collection3d(Poly3DCollection([_plane_patch(q, -o[i], 2.5)], alpha=0.35,
                                                  facecolor=color, edgecolor=color))
-    pts = np.vstack([backbone_world_mm, p + far * o])
-    mid = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
-    span = 0.55 * float(np.max(pts.max(axis=0) - pts.min(axis=0)))
-    ax.set_xlim(mid[0] - span, mid[0] + span)
-    ax.set_ylim(mid[1] - span, mid[1] + span)
-    ax.set_zlim(mid[2] - span, mid[2] + span)
+    pts = np.vstack([backbone_world_mm, p + far * o, p - far * o])
+    lo, hi = pts.min(axis=0) - 1.0, pts.max(axis=0) + 1.0
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_zlim(lo[2], hi[2])
+    ax.set_box_aspect(tuple(hi - lo))  # true proportions: millimetres are millimetres on every axis
     ax.set_xlabel("x (mm)")
     ax.set_ylabel("y (mm)")
     ax.set_zlabel("z (mm)")
@@ -117,9 +117,9 @@ def plot_map(path: str | Path, config: Config, update: MapUpdate, backbone_world
             top.plot(seg[:, 0], seg[:, 1], color=color, lw=3)
         top.annotate(f"u{i}\n{Zone(int(update.zones[i])).name.lower()}\n"
                      + (f"{update.gap_mm[i]:.2f} mm" if np.isfinite(update.gap_mm[i]) else "—"),
-                     p_d[i, :2] * 0.45, ha="center", va="center", fontsize=8)
+                     (radius + far + 1.6) * o_d[i, :2], ha="center", va="center", fontsize=8)
     top.set_aspect("equal")
-    lim = radius + far + 1.5
+    lim = radius + far + 3.0
     top.set_xlim(-lim, lim)
     top.set_ylim(-lim, lim)
     top.set_xlabel("x_disk (mm)")
