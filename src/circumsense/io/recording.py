@@ -134,9 +134,16 @@ def _dec_float(x: Any) -> float:
 def to_jsonable(obj: Any) -> Any:
     """Plain JSON types from arrays, dataclasses, enums, paths (floats exact, NaN → None)."""
     if isinstance(obj, np.ndarray):
-        if obj.dtype.kind == "f":
-            return to_jsonable(obj.tolist())
-        return obj.tolist()
+        if obj.dtype.kind != "f":
+            return obj.tolist()
+        finite = np.isfinite(obj)
+        if finite.all():  # the common case, at C speed
+            return obj.astype(np.float64, copy=False).tolist()
+        out = obj.astype(np.float64).astype(object)
+        out[np.isnan(obj)] = None
+        out[obj == np.inf] = "inf"
+        out[obj == -np.inf] = "-inf"
+        return out.tolist()
     if isinstance(obj, bool | None | str):
         return obj
     if isinstance(obj, int | np.integer):
