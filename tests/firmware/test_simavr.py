@@ -123,3 +123,12 @@ def test_pty_bridge_with_pyserial(fw4: Firmware) -> None:
     assert np.all(np.diff([f.seq for f in frames]) == 1)
     readings = np.stack([f.readings_counts for f in frames])
     assert np.all(np.abs(readings - expected_counts([1000, 2000, 3000, 4000])) <= 2)
+
+
+@pytest.mark.parametrize(
+    ("var", "value", "message"), [("CHANNELS", 7, "CHANNELS must be 1..6"), ("RATE_HZ", 20, "RATE_HZ out of range")]
+)
+def test_build_refuses_impossible_configuration(tmp_path, var: str, value: int, message: str) -> None:
+    """The UNO has A0-A5 only, and Timer1 at 2 MHz cannot count periods longer than 32.8 ms."""
+    with pytest.raises(RuntimeError, match=message):
+        build(**{var.lower(): value}, build_dir=tmp_path)  # type: ignore[arg-type]

@@ -224,8 +224,15 @@ def damage(rng: np.random.Generator, frames: list[bytes], kinds: list[str]) -> t
             data[pos:pos] = junk
             owner[pos:pos] = [-1] * len(junk)
         elif kind in ("delete", "truncate"):
-            end = pos + int(rng.integers(1, 21)) if kind == "delete" else len(data)
-            for o in owner[pos:end]:
+            end = min(pos + int(rng.integers(1, 21)), len(data)) if kind == "delete" else len(data)
+            # deleting [pos, end) gives the same bytes as deleting any shift of it across equal
+            # bytes, so every frame under one of those shifts counts as touched
+            lo, hi = pos, end
+            while lo > 0 and data[lo - 1] == data[end - 1 - (pos - lo)]:
+                lo -= 1
+            while hi < len(data) and data[hi] == data[pos + (hi - end)]:
+                hi += 1
+            for o in owner[lo:hi]:
                 if o >= 0:
                     touched[o] = True
             del data[pos:end]

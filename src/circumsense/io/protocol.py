@@ -241,7 +241,7 @@ class FrameDecoder:
         self.bytes_in += len(data)
         buf = self._pending + bytes(data) if self._pending else bytes(data)
         base = self._pending_offset
-        out: list[WireFrame] = []
+        found: list[tuple[int, int, tuple[int, ...], int]] = []
         find = buf.find
         unpack_header = _HEADER.unpack_from
         expected = self.expected_channels
@@ -288,13 +288,24 @@ class FrameDecoder:
                 skipped += 1
                 continue
             _, _, seq, t_us = unpack_header(buf, pos + 2)
-            out.append(WireFrame(seq, t_us, np.array(readings, dtype=np.float64), base + pos))
+            found.append((seq, t_us, readings, base + pos))
             pos = end + CRC_LEN
         self.resync_bytes += skipped
+        out = _frames_from(found)
         self.frames_ok += len(out)
         self._pending = buf[pos:]
         self._pending_offset = base + pos
         return out
+
+
+def _frames_from(found: list[tuple[int, int, tuple[int, ...], int]]) -> list[WireFrame]:
+    """Build frames; one float64 array for all readings of a chunk (rows are views) when widths agree."""
+    if not found:
+        return []
+    if len(found) > 1 and len({len(r) for _, _, r, _ in found}) == 1:
+        rows = np.array([r for _, _, r, _ in found], dtype=np.float64)
+        return [WireFrame(s, t, row, o) for (s, t, _, o), row in zip(found, rows, strict=True)]
+    return [WireFrame(s, t, np.array(r, dtype=np.float64), o) for s, t, r, o in found]
 
 
 _CSV_SPLIT = re.compile(rb"[,;\s]+")

@@ -1,0 +1,165 @@
+"""Wire protocol v1 decoder: throughput and a large fuzz run (prints figures; no assertions on speed).
+
+    python benchmarks/bench_protocol_fuzz.py [--cases 100000] [--seed 0]
+
+1. Throughput of FrameDecoder / AutoDecoder on clean streams (4 and 26 channels), fed in
+   4 KiB chunks as a serial reader would.
+2. Fuzz: ``--cases`` inputs, half pure random bytes, half valid streams damaged by bit flips,
+   insertions, deletions, truncation and leading garbage, fed in random chunks. Reports
+   crashes, frames yielded that were never sent intact (undetected corruption), intact
+   frames not recovered (resync failures) and the decoder's counters.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from circumsense.io.protocol import AutoDecoder, FrameDecoder, encode_frame
+
+KINDS = ("flip", "insert", "delete", "truncate", "garbage_head")
+
+
+def throughput(n_frames: int, n_ch: int, decoder: type) -> float:
+    rng = np.random.default_rng(1)
+    readings = rng.integers(0, 1024, (n_frames, n_ch))
+    stream = b"".join(encode_frame(i & 0xFFFF, (i * 10_000) & 0xFFFFFFFF, readings[i]) for i in range(n_frames))
+    dec = decoder()
+    t0 = time.perf_counter()
+    got = 0
+    for k in range(0, len(stream), 4096):
+        got += len(dec.feed(stream[k : k + 4096]))
+    dt = time.perf_counter() - t0
+    if got != n_frames:
+        raise SystemExit(f"throughput run lost frames: {got} of {n_frames}")
+    return n_frames / dt
+
+
+def damaged(rng: np.random.Generator) -> tuple[list[bytes], bytes, list[bool]]:
+    n_ch = int(rng.integers(1, 9))
+    count = int(rng.integers(2, 13))
+    seq0, t0 = int(rng.integers(0, 2**16)), int(rng.integers(0, 2**32))
+    frames = [
+        encode_frame((seq0 + i) & 0xFFFF, (t0 + 10_000 * i) & 0xFFFFFFFF, rng.integers(0, 1024, n_ch))
+        for i in range(count)
+    ]
+    data = bytearray(b"".join(frames))
+    owner = [i for i, f in enumerate(frames) for _ in f]
+    touched = [False] * count
+    for _ in range(int(rng.integers(1, 4))):
+        if not data:
+            break
+        kind = KINDS[int(rng.integers(len(KINDS)))]
+        pos = int(rng.integers(len(data)))
+        if kind == "flip":
+            data[pos] ^= 1 << int(rng.integers(8))
+            if owner[pos] >= 0:
+                touched[owner[pos]] = True
+        elif kind == "insert":
+            junk = rng.integers(0, 256, int(rng.integers(1, 21))).astype(np.uint8).tobytes()
+            if pos > 0 and owner[pos - 1] >= 0 and owner[pos - 1] == owner[pos]:
+                touched[owner[pos]] = True
+            data[pos:pos] = junk
+            owner[pos:pos] = [-1] * len(junk)
+        elif kind in ("delete", "truncate"):
+            end = min(pos + int(rng.integers(1, 21)), len(data)) if kind == "delete" else len(data)
+            # deleting [pos, end) gives the same bytes as deleting any shift of it across equal
+            # bytes, so every frame under one of those shifts counts as touched
+            lo, hi = pos, end
+            while lo > 0 and data[lo - 1] == data[end - 1 - (pos - lo)]:
+                lo -= 1
+            while hi < len(data) and data[hi] == data[pos + (hi - end)]:
+                hi += 1
+            for o in owner[lo:hi]:
+                if o >= 0:
+                    touched[o] = True
+            del data[pos:end]
+            del owner[pos:end]
+        else:
+            junk = rng.integers(0, 256, int(rng.integers(1, 41))).astype(np.uint8).tobytes()
+            data[0:0] = junk
+            owner[0:0] = [-1] * len(junk)
+    return frames, bytes(data), [not t for t in touched]
+
+
+def key(f: object) -> tuple:
+    return (f.seq, f.device_t_us, tuple(int(v) for v in f.readings_counts))  # type: ignore[attr-defined]
+
+
+def feed_random_chunks(dec: FrameDecoder, data: bytes, rng: np.random.Generator) -> list:
+    out = []
+    pos = 0
+    while pos < len(data):
+        step = int(rng.integers(1, 80))
+        out += dec.feed(data[pos : pos + step])
+        pos += step
+    return out + dec.flush()
+
+
+def fuzz(cases: int, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    crashes = undetected = lost = intact_total = damaged_frames = yielded = 0
+    counters = dict.fromkeys(("crc_errors", "header_errors", "version_errors", "range_errors", "resync_bytes"), 0)
+    n_bytes = 0
+    t0 = time.perf_counter()
+    for case in range(cases):
+        dec = FrameDecoder()
+        if case % 2 == 0:
+            data = rng.integers(0, 256, int(rng.integers(0, 400))).astype(np.uint8).tobytes()
+            frames, intact = [], []
+        else:
+            frames, data, intact = damaged(rng)
+        n_bytes += len(data)
+        try:
+            out = feed_random_chunks(dec, data, rng)
+        except Exception as exc:
+            crashes += 1
+            print(f"CRASH case {case}: {exc!r}")
+            continue
+        sent = [key(FrameDecoder().feed(f)[0]) for f in frames]
+        sent_set = set(sent)
+        got = [key(f) for f in out]
+        yielded += len(got)
+        undetected += sum(1 for g in got if g not in sent_set)
+        remaining = got
+        for s, ok in zip(sent, intact, strict=True):
+            if not ok:
+                damaged_frames += 1
+                continue
+            intact_total += 1
+            if s in remaining:
+                remaining = remaining[remaining.index(s) + 1 :]
+            else:
+                lost += 1
+        for name in counters:
+            counters[name] += getattr(dec, name)
+    dt = time.perf_counter() - t0
+    print(
+        f"fuzz: {cases} cases ({cases // 2} random, {cases - cases // 2} damaged streams), "
+        f"{n_bytes / 1e6:.1f} MB in {dt:.1f} s"
+    )
+    print(f"  crashes: {crashes}")
+    print(f"  frames yielded: {yielded}; never sent intact (undetected corruption): {undetected}")
+    print(f"  damaged frames: {damaged_frames}; intact frames: {intact_total}; intact not recovered: {lost}")
+    print("  counters: " + ", ".join(f"{k}={v}" for k, v in counters.items()))
+    ok = crashes == 0 and undetected == 0 and lost == 0
+    print(f"RESULT: {'PASS' if ok else 'FAIL'}")
+    if not ok:
+        raise SystemExit(1)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cases", type=int, default=100_000)
+    ap.add_argument("--seed", type=int, default=0)
+    args = ap.parse_args()
+    for n_ch in (4, 26):
+        print(f"FrameDecoder, {n_ch:2d} ch: {throughput(200_000, n_ch, FrameDecoder):>9,.0f} frames/s")
+    print(f"AutoDecoder,   4 ch: {throughput(200_000, 4, AutoDecoder):>9,.0f} frames/s")
+    fuzz(args.cases, args.seed)
+
+
+if __name__ == "__main__":
+    main()
