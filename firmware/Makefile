@@ -6,13 +6,15 @@
 #   make flash PORT=/dev/ttyACM0  upload with avrdude (Arduino bootloader)
 #   make size | clean
 #
-# BUILD_DIR can be overridden to build several configurations side by side.
+# BUILD_DIR can be overridden to build several configurations side by side;
+# WERROR= (empty) turns warnings back into warnings for an untested compiler.
 
 CHANNELS ?= 4
 RATE_HZ ?= 100
 F_CPU ?= 16000000UL
 PORT ?= /dev/ttyACM0
 BUILD_DIR ?= build
+WERROR ?= -Werror
 
 CC_AVR ?= avr-gcc
 OBJCOPY ?= avr-objcopy
@@ -21,7 +23,7 @@ CC ?= cc
 
 MCU = atmega328p
 CFLAGS_AVR = -mmcu=$(MCU) -DF_CPU=$(F_CPU) -DCHANNELS=$(CHANNELS) -DRATE_HZ=$(RATE_HZ) \
-	-Os -std=gnu99 -Wall -Wextra -Werror -ffunction-sections -fdata-sections
+	-Os -std=gnu99 -Wall -Wextra $(WERROR) -ffunction-sections -fdata-sections
 LDFLAGS_AVR = -mmcu=$(MCU) -Wl,--gc-sections
 
 SIM_CFLAGS = -O2 -Wall -Wextra -std=gnu99 $(shell pkg-config --cflags simavr 2>/dev/null || echo -I/usr/include/simavr) -I/usr/include
