@@ -33,6 +33,29 @@ def _timeit(fn: object, repeat: int) -> np.ndarray:
     return np.array(times)
 
 
+def _bench_sim_stage() -> None:
+    """The simulator's displacement stage (physical 1/d² profile, harder for a logistic), if present."""
+    try:
+        from circumsense.config import load_config
+        from circumsense.io.sim_port import make_sim_source
+    except ImportError as exc:
+        print(f"(sim stage skipped: {exc})")
+        return
+    config = load_config()
+    for model in ("logistic3", "logistic4"):
+        times, r2 = [], []
+        for seed in range(20):
+            pts = make_sim_source(config, seed).stage_points()
+            t0 = time.perf_counter()
+            c = fit_calibration(pts.distance_mm, pts.readings_counts, config.unit_names(), model=model)
+            times.append(time.perf_counter() - t0)
+            r2 += [u.r2 for u in c.units]
+        t = np.array(times)
+        print(f"fit_calibration {model}, sim stage 4 units x {pts.distance_mm.size} points, 20 seeds: "
+              f"median {1e3 * np.median(t):.2f} ms, max {1e3 * t.max():.2f} ms; "
+              f"R² mean {np.mean(r2):.4f}, min {np.min(r2):.4f}")
+
+
 def main() -> None:
     t0 = time.perf_counter()
     import scipy.optimize  # noqa: F401  (one-off import cost, reported separately)
@@ -43,6 +66,7 @@ def main() -> None:
         t = _timeit(lambda model=model: fit_calibration(d, v, names, model=model), 50)
         print(f"fit_calibration {model}, 4 units x 60 points: median {1e3 * np.median(t):.2f} ms, "
               f"max {1e3 * t.max():.2f} ms (target <= 50 ms)")
+    _bench_sim_stage()
     for n_units in (4, 512):
         d, v, names = _points(min(n_units, 8))
         arr = fit_calibration(d, v, names, model="logistic4").arrays()

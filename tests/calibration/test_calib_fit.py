@@ -7,7 +7,14 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from circumsense.calibration import LogisticParams, fit_unit, gap_from_reading, reading_from_gap
+from circumsense.calibration import (
+    Calibration,
+    LogisticParams,
+    calibration_from_dict,
+    fit_unit,
+    gap_from_reading,
+    reading_from_gap,
+)
 from circumsense.errors import CalibrationError
 
 TRUE = LogisticParams(v_max=800.0, k_per_mm=-2.5, d0_mm=2.0, epsilon=30.0)
@@ -50,12 +57,12 @@ def test_recovers_known_params_on_any_scale_and_sign(model: str, d_scale: float,
 
 
 def test_r2_on_clean_data_and_paper_shape() -> None:
-    """Noise-free points of the curve itself: R² = 1 to rounding, residual ~0."""
+    """Noise-free points of the curve itself: logistic4 fits exactly (R² = 1 to rounding); logistic3's
+    fixed floor (the lowest full-window 5-point median, ≈ 0.9 counts above ε = 30 since the curve is
+    still 0.44 counts above it at 5 mm) costs a little."""
     d = np.linspace(0.8, 5.0, 60)
-    for model in ("logistic3", "logistic4"):
-        u = fit_unit(d, reading_from_gap(d, TRUE), model=model)
-        assert u.r2 > 0.99
-        assert u.r2 == pytest.approx(1.0, abs=1e-6)
+    assert fit_unit(d, reading_from_gap(d, TRUE), model="logistic4").r2 == pytest.approx(1.0, abs=1e-9)
+    assert fit_unit(d, reading_from_gap(d, TRUE), model="logistic3").r2 > 0.99999
 
 
 def test_covariance_matches_monte_carlo_spread() -> None:
@@ -228,3 +235,23 @@ def test_physical_response_shape_is_cut_at_its_peak() -> None:
         assert u.r2 > 0.99
         assert u.params.k_per_mm < 0
         assert u.band.gap_near_mm >= u.excluded_near_mm
+
+
+@pytest.mark.parametrize("model", ["logistic3", "logistic4"])
+def test_exponential_tail_only_stays_identifiable(model: str) -> None:
+    """Points that show only a decaying tail, V = 20 + 500 exp(-1.2 (d - 0.6)), are a logistic whose
+    midpoint d0 -> -inf with v_max -> inf; unbounded, v_max and d0 trade off without limit and the
+    covariance (hence σ_d and the band) turns to numerical garbage. The fit keeps the midpoint within one
+    distance span of the data, so the band and σ_d stay meaningful (the curve itself fits: R² > 0.999)."""
+    d = np.linspace(0.6, 6.0, 60)
+    v = 20.0 + 500.0 * np.exp(-1.2 * (d - 0.6)) + np.random.default_rng(3).normal(0, 0.5, d.size)
+    u = fit_unit(d, v, model=model)
+    assert d.min() - np.ptp(d) - 1e-9 <= u.params.d0_mm
+    assert u.r2 > 0.999
+    assert np.all(np.isfinite(u.covariance))
+    assert u.band.gap_near_mm == pytest.approx(0.6)
+    assert float(u.sigma_gap_mm(1.0)) < 0.02
+    # a held midpoint leaves d0_mm out of the covariance; the file keeps saying which parameters it covers
+    back = calibration_from_dict(Calibration(units=(u,)).to_dict()).units[0]
+    assert back.covariance_params == u.covariance_params
+    assert float(back.sigma_gap_mm(1.0)) == pytest.approx(float(u.sigma_gap_mm(1.0)))

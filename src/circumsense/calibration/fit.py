@@ -50,6 +50,10 @@ MIN_R2 = 0.5
 #: An interior extremum is a near-field peak when both sides fall away from it
 #: by at least this fraction of the reading span (after a 5-point running median).
 PEAK_REBOUND_FRACTION = 0.1
+#: Normalised midpoint range beyond which the unbounded fit has "run off" (see _curve_fit_normalised):
+#: within one distance span of the data.
+_X0_RANGE_N = (-1.0, 2.0)
+_MAX_FEV = 250
 _BAND_GRID = 2001
 _SMOOTH = 5
 
@@ -164,6 +168,15 @@ def _running_median(v: FloatArray, width: int) -> FloatArray:
     padded = np.pad(v, half, mode="edge")
     windows = np.lib.stride_tricks.sliding_window_view(padded, width)
     return np.asarray(np.median(windows, axis=1), dtype=np.float64)
+
+
+def _far_field_floor(v: FloatArray) -> float:
+    """The lowest 5-point median over full windows of the distance-sorted readings (no edge padding,
+    which would let a single low end sample through)."""
+    if v.size < _SMOOTH:
+        return float(v.min())
+    windows = np.lib.stride_tricks.sliding_window_view(v, _SMOOTH)
+    return float(np.median(windows, axis=1).min())
 
 
 def _monotonic_branch(d: FloatArray, v: FloatArray) -> tuple[slice, float]:
@@ -282,24 +295,24 @@ def fit_unit(distance_mm: ArrayLike, reading: ArrayLike, *, model: str = "logist
     fit_eps = model == "logistic4"
     eps_fixed_n = 0.0
     if not fit_eps:
-        eps_fixed_n = (float(_running_median(v, _SMOOTH).min()) - v_min) / v_span
+        eps_fixed_n = (_far_field_floor(v) - v_min) / v_span
 
-    popt, pcov = _curve_fit_normalised(name, model, x, y, k0, x00, eps_fixed_n, fit_eps)
-    a_n, k_n, x0_n = popt[0], popt[1], popt[2]
-    e_n = popt[3] if fit_eps else eps_fixed_n
+    p_n, pcov, free = _curve_fit_normalised(name, model, x, y, k0, x00, eps_fixed_n, fit_eps)
+    a_n, k_n, x0_n, e_n = (float(t) for t in p_n)
     if a_n < 0:
         if not fit_eps:
             raise CalibrationError(f"unit {name!r}: logistic3 fit put the fixed floor ε above the curve "
                                    "(v_max < 0): expected readings with a far-field plateau; try logistic4")
-        flip = np.array([[-1.0, 0, 0, 0], [0, -1.0, 0, 0], [0, 0, 1.0, 0], [1.0, 0, 0, 1.0]])
+        # A s(z) + e = (-A) s(-z) + (e + A): fold back to v_max > 0
+        flip = np.array([[-1.0, 0, 0, 0], [0, -1.0, 0, 0], [0, 0, 1.0, 0], [1.0, 0, 0, 1.0]])[free][:, free]
         a_n, k_n, e_n = -a_n, -k_n, e_n + a_n
         pcov = flip @ pcov @ flip.T
 
-    n_par = 4 if fit_eps else 3
-    scale = np.array([v_span, 1.0 / d_span, d_span, v_span])[:n_par]
+    n_par = len(free)
+    scale = np.array([v_span, 1.0 / d_span, d_span, v_span])[free]
     cov = pcov * np.outer(scale, scale)
-    params = LogisticParams(v_max=float(a_n * v_span), k_per_mm=float(k_n / d_span),
-                            d0_mm=float(d_min + x0_n * d_span), epsilon=float(v_min + e_n * v_span))
+    params = LogisticParams(v_max=a_n * v_span, k_per_mm=k_n / d_span, d0_mm=d_min + x0_n * d_span,
+                            epsilon=v_min + e_n * v_span)
 
     resid = v - reading_from_gap(d, params)
     ss_res = float(resid @ resid)
@@ -309,7 +322,7 @@ def fit_unit(distance_mm: ArrayLike, reading: ArrayLike, *, model: str = "logist
     if not r2 >= MIN_R2:
         raise CalibrationError(f"unit {name!r}: the {model} fit explains R² = {r2:.3f} of the reading "
                                f"variance: expected >= {MIN_R2} (no logistic trend; is the unit connected?)")
-    cov_names = PARAM_NAMES[:n_par]
+    cov_names = tuple(PARAM_NAMES[i] for i in free)
     band = _valid_band(name, d, params, cov, cov_names, residual_std, max_sigma_mm)
     return UnitCalibration(name=name, model=model, params=params, r2=r2, covariance=cov,
                            covariance_params=cov_names, residual_std=residual_std, band=band,
@@ -318,43 +331,90 @@ def fit_unit(distance_mm: ArrayLike, reading: ArrayLike, *, model: str = "logist
 
 
 def _curve_fit_normalised(name: str, model: str, x: FloatArray, y: FloatArray, k0: float, x00: float,
-                          eps_fixed_n: float, fit_eps: bool) -> tuple[FloatArray, FloatArray]:
+                          eps_fixed_n: float, fit_eps: bool) -> tuple[FloatArray, FloatArray, list[int]]:
+    """Fit ``y = a s(k (x - x0)) + e`` on normalised data.
+
+    Returns the full parameter vector ``[a, k, x0, e]``, the covariance of the free ones and their
+    indices. Normally every parameter of the model is free (Levenberg-Marquardt, ~1-3 ms). If the
+    points show only an exponential tail, the unbounded fit runs off (``x0 -> ±inf``, ``a -> inf``:
+    the two trade off without limit and the covariance is numerically meaningless); then ``x0`` is
+    held at one distance span beyond the data on the side it ran to, and the rest refitted.
+    """
     import scipy.optimize  # lazy: ~1 s to import
 
-    def sig(xx: FloatArray, k: float, x0: float) -> FloatArray:
-        with np.errstate(over="ignore"):
-            return np.asarray(1.0 / (1.0 + np.exp(-k * (xx - x0))), dtype=np.float64)
+    def make(free: list[int], fixed: FloatArray) -> tuple[Any, Any]:
+        # s = (1 + tanh(z/2))/2 is the logistic without overflow (no np.errstate in the inner loop:
+        # it costs more than the arithmetic on 60 points).
+        slots = [-1, -1, -1, -1]
+        for n, i in enumerate(free):
+            slots[i] = n
 
-    def f4(xx: FloatArray, a: float, k: float, x0: float, e: float) -> FloatArray:
-        return a * sig(xx, k, x0) + e
+        def unpack(theta: tuple[float, ...]) -> tuple[float, float, float, float]:
+            a, k, x0, e = (theta[slots[i]] if slots[i] >= 0 else fixed[i] for i in range(4))
+            return a, k, x0, e
 
-    def j4(xx: FloatArray, a: float, k: float, x0: float, e: float) -> FloatArray:
-        s = sig(xx, k, x0)
-        ds = s * (1.0 - s)
-        return np.stack([s, a * ds * (xx - x0), -a * ds * k, np.ones_like(xx)], axis=-1)
+        def f(xx: FloatArray, *theta: float) -> FloatArray:
+            a, k, x0, e = unpack(theta)
+            return np.asarray(a * (0.5 + 0.5 * np.tanh(0.5 * k * (xx - x0))) + e, dtype=np.float64)
 
-    def f3(xx: FloatArray, a: float, k: float, x0: float) -> FloatArray:
-        return f4(xx, a, k, x0, eps_fixed_n)
+        def j(xx: FloatArray, *theta: float) -> FloatArray:
+            a, k, x0, _e = unpack(theta)
+            u = xx - x0
+            s = 0.5 + 0.5 * np.tanh(0.5 * k * u)
+            ads = a * s * (1.0 - s)
+            cols = (s, ads * u, -ads * k, np.ones_like(xx))
+            return np.stack([cols[i] for i in free], axis=-1)
 
-    def j3(xx: FloatArray, a: float, k: float, x0: float) -> FloatArray:
-        return j4(xx, a, k, x0, eps_fixed_n)[:, :3]
+        return f, j
 
-    a0 = 1.0 - eps_fixed_n if not fit_eps else 1.0
-    p0 = [max(a0, 0.1), k0, x00] + ([0.0] if fit_eps else [])
-    func: Any = f4 if fit_eps else f3
-    jac: Any = j4 if fit_eps else j3
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", scipy.optimize.OptimizeWarning)
-            popt, pcov = scipy.optimize.curve_fit(func, x, y, p0=p0, jac=jac, method="lm", maxfev=2000)
-    except (RuntimeError, ValueError) as exc:
-        raise CalibrationError(f"unit {name!r}: the {model} fit did not converge ({exc}): expected "
-                               "readings that follow a logistic curve over the distances given") from None
-    if not (np.all(np.isfinite(popt)) and np.all(np.isfinite(pcov))):
+    def run(free: list[int], start: FloatArray) -> tuple[FloatArray, FloatArray]:
+        f, j = make(free, start)
+        # converged fits take 15-80 evaluations; a fit running off to x0 -> inf would take 1000+
+        popt, pcov = scipy.optimize.curve_fit(f, x, y, p0=start[free], jac=j, method="lm", maxfev=_MAX_FEV)
+        p = start.copy()
+        p[free] = popt
+        return p, np.asarray(pcov, dtype=np.float64)
+
+    a0 = 1.0 if fit_eps else max(1.0 - eps_fixed_n, 0.1)
+    start = np.array([a0, k0, x00, 0.0 if fit_eps else eps_fixed_n])
+    free = [0, 1, 2, 3] if fit_eps else [0, 1, 2]
+    fail = ""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", scipy.optimize.OptimizeWarning)
+        try:
+            p, pcov = run(free, start)
+            ran_off = not _X0_RANGE_N[0] <= p[2] <= _X0_RANGE_N[1]
+            sides = [_X0_RANGE_N[0] if p[2] < _X0_RANGE_N[0] else _X0_RANGE_N[1]]
+            restart = p
+        except (RuntimeError, ValueError) as exc:
+            ran_off, sides, fail, restart = True, list(_X0_RANGE_N), str(exc), start
+        if ran_off:
+            free = [i for i in free if i != 2]
+            best: tuple[float, FloatArray, FloatArray] | None = None
+            for x0_held in sides:
+                s0 = restart.copy()
+                s0[2] = x0_held
+                s0[0] = float(np.clip(abs(s0[0]), 0.1, 1e3))
+                try:
+                    p_try, cov_try = run(free, s0)
+                except (RuntimeError, ValueError) as exc:
+                    fail = str(exc)
+                    continue
+                if not np.all(np.isfinite(cov_try)):
+                    continue
+                f, _ = make(free, p_try)
+                ss = float(np.sum((f(x, *p_try[free]) - y) ** 2))
+                if best is None or ss < best[0]:
+                    best = (ss, p_try, cov_try)
+            if best is None:
+                raise CalibrationError(f"unit {name!r}: the {model} fit did not converge ({fail}): expected "
+                                       "readings that follow a logistic curve over the distances given")
+            _, p, pcov = best
+    if not (np.all(np.isfinite(p)) and np.all(np.isfinite(pcov))):
         raise CalibrationError(f"unit {name!r}: the {model} fit left its parameters undetermined "
                                "(infinite covariance): expected points spread across the curve's "
                                "steep part")
-    return np.asarray(popt, dtype=np.float64), np.asarray(pcov, dtype=np.float64)
+    return p, pcov, free
 
 
 def _valid_band(name: str, d: FloatArray, params: LogisticParams, cov: FloatArray,
