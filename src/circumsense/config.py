@@ -228,12 +228,12 @@ def config_from_dict(doc: dict[str, Any], file: str = "<dict>", base_dir: Path |
         ))
         r.check_unknown()
 
-    rings = []
+    rings: list[RingConfig] = []
     for i, table in enumerate(_array_of_tables(file, doc, "rings")):
         r = _Reader(file, table, f"rings[{i}].")
-        d = RingConfig()
+        rd = RingConfig()
         segment = r.integer("segment", 0, minimum=0, maximum=len(segments) - 1)
-        n_units = r.integer("n_units", d.n_units, minimum=1)
+        n_units = r.integer("n_units", rd.n_units, minimum=1)
         default_channels = list(range(sum(x.n_units for x in rings), sum(x.n_units for x in rings) + n_units))
         channels = r.int_list("channels", default_channels)
         if len(channels) != n_units:
@@ -248,11 +248,11 @@ def config_from_dict(doc: dict[str, Any], file: str = "<dict>", base_dir: Path |
         ring = RingConfig(
             name=r.string("name", f"ring{i}"),
             segment=segment,
-            disk=r.integer("disk", d.disk, minimum=1, maximum=segments[segment].n_disks),
+            disk=r.integer("disk", rd.disk, minimum=1, maximum=segments[segment].n_disks),
             n_units=n_units,
-            sleeve_diameter_mm=r.number("sleeve_diameter_mm", d.sleeve_diameter_mm, minimum=0.0,
+            sleeve_diameter_mm=r.number("sleeve_diameter_mm", rd.sleeve_diameter_mm, minimum=0.0,
                                         strict_min=True),
-            unit_spacing_mm=r.number("unit_spacing_mm", d.unit_spacing_mm, minimum=0.0, strict_min=True),
+            unit_spacing_mm=r.number("unit_spacing_mm", rd.unit_spacing_mm, minimum=0.0, strict_min=True),
             first_azimuth_rad=math.radians(r.number("first_azimuth_deg", -90.0)),
             axial_offset_mm=r.number("axial_offset_mm", 0.0),
             channels=channels,

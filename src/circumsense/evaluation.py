@@ -218,15 +218,15 @@ class Evaluator:
                     ev.detected_t_s = float(level.det_onset_t[i])
                 else:
                     level.pending[i] = ev
-            for i, ev in enumerate(level.pending):
-                if ev is None:
+            for j, waiting in enumerate(level.pending):
+                if waiting is None:
                     continue
-                if det_now[i]:
-                    ev.detected_t_s = t
-                    level.pending[i] = None
-                elif not true_now[i]:
-                    ev.missed = True
-                    level.pending[i] = None
+                if det_now[j]:
+                    waiting.detected_t_s = t
+                    level.pending[j] = None
+                elif not true_now[j]:
+                    waiting.missed = True
+                    level.pending[j] = None
             level.true_in = true_now
             level.det_in = det_now
         self._prev_true_gap = np.asarray(true_gap, dtype=float).copy()
