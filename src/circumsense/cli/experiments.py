@@ -1,11 +1,32 @@
-"""`circumsense experiments` (being written)."""
+"""``circumsense experiments``: the paper's experiments E1-E5 (and more) on the simulator."""
 
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import Any
 
 
 def add_parser(sub: Any) -> None:
-    p: argparse.ArgumentParser = sub.add_parser("experiments", help="(not yet available)")
-    p.set_defaults(func=None)
+    p: argparse.ArgumentParser = sub.add_parser(
+        "experiments", help="reproduce the paper's experiments on the simulator (report.md, figures, results.json)",
+        description="Run the paper's experiments (E1 stability, E2 calibration, E3 preprocessing, E4 "
+                    "reliability, E5 map updating) and our own sections on the simulator; write report.md "
+                    "(ours beside the paper's figures), PNG figures and results.json into --out.")
+    p.add_argument("--out", type=Path, required=True, help="output directory (created if needed)")
+    p.add_argument("--quick", action="store_true", help="CI-sized run (< 1 min on 2 cores)")
+    p.add_argument("--seed", type=int, default=0, help="seed of every random draw (default 0)")
+    p.add_argument("--config", type=Path, default=None, help="configuration TOML (default: shipped defaults)")
+    p.add_argument("--only", default=None, help="comma-separated sections to run, e.g. e1,e4")
+    p.set_defaults(func=_run)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from circumsense.config import load_config
+    from circumsense.experiments.runner import run_experiments
+
+    config = load_config(args.config)
+    only = None if args.only is None else [s.strip() for s in args.only.split(",") if s.strip()]
+    run_experiments(config, args.out, quick=args.quick, seed=args.seed, sections=only)
+    print(f"wrote {args.out / 'report.md'} and {args.out / 'results.json'}")
+    return 0

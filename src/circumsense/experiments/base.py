@@ -1,0 +1,68 @@
+"""The contract between the experiment runner and its sections.
+
+A section module exposes ``def run(ctx: ExperimentContext) -> SectionResult``.
+It must be deterministic for a given ``ctx.seed`` and honest: it reports what it
+measured on the simulator, with the paper's figure beside it where the paper has
+one, never a copied paper figure in place of a measurement.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from circumsense.config import Config
+
+
+def _no_progress(section: str, fraction: float) -> None:
+    """Default progress callback: ignore."""
+
+
+@dataclass
+class ExperimentContext:
+    """What a section gets from the runner.
+
+    Attributes
+    ----------
+    config : Config
+        The configuration (``circumsense.config.load_config(path or None)``).
+    out_dir : Path
+        Where the section writes its figures (PNG). ``report.md`` and
+        ``results.json`` are written by the runner.
+    quick : bool
+        CI-sized run: the whole run < 1 min on 2 cores; the full run < 10 min.
+    seed : int
+        Seed of every random draw of the section.
+    progress : callable
+        ``progress(section_name, fraction_done)`` with the fraction in [0, 1].
+    """
+
+    config: Config
+    out_dir: Path
+    quick: bool
+    seed: int
+    progress: Callable[[str, float], None] = _no_progress
+
+
+@dataclass
+class SectionResult:
+    """What a section gives back.
+
+    Attributes
+    ----------
+    results : dict
+        Merged at top level into ``results.json``, e.g. ``{"E1": {...}}``.
+        Floats may be NaN (written as null).
+    report_md : str
+        A markdown section: a ``##`` heading, and a table "ours | paper" where
+        the paper has a figure. Figures are referenced by path relative to
+        ``out_dir`` (e.g. ``![E2](e2_calibration.png)``).
+    figures : list of Path
+        PNG files the section wrote.
+    """
+
+    results: dict[str, Any]
+    report_md: str
+    figures: list[Path] = field(default_factory=list)
