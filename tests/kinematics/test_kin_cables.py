@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import example, given
 from hypothesis import strategies as st
 
 from circumsense.errors import CircumsenseError
@@ -81,6 +81,8 @@ def test_default_layout_cable1_is_plus_x() -> None:
     st.floats(0.5, 10.0),
     st.integers(1, 30),
 )
+# θ = 0 on the least-squares path once gave θ = 1.9e-30 and the direction of round-off noise as φ.
+@example(n=3, model="arc", clockwise=False, first=0.0, theta=0.0, phi=0.0, L=43.04295667765716, r=1.0, eta=1)
 def test_round_trip(n: int, model: str, clockwise: bool, first: float, theta: float, phi: float,
                     L: float, r: float, eta: int) -> None:
     """arc → cables → arc is the identity (φ compared through θ(cos φ, sin φ): it is undefined at θ = 0)."""

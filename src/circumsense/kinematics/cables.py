@@ -33,6 +33,7 @@ FloatArray = NDArray[np.float64]
 
 CABLE_MODELS = ("arc", "chord")
 _SQRT2 = math.sqrt(2.0)
+_ROUNDOFF = 16.0 * 2.220446049250313e-16  # a few ulps of a cable length, relative
 _SQRT3 = math.sqrt(3.0)
 
 
@@ -155,8 +156,10 @@ def arc_from_lengths_fast(
         y *= k
         u = math.hypot(x, y)
         phi = math.atan2(y, x)
-    if u == 0.0:
-        phi = 0.0
+    if u * cable_radius_mm <= _ROUNDOFF * abs(mean):
+        # Length differences at the round-off level of the lengths carry no bend: θ = 0, φ = 0
+        # (else φ would be the direction of floating-point noise).
+        u, phi = 0.0, 0.0
     elif phi <= -math.pi:
         phi = math.pi
     if n_disks is None:
