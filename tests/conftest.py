@@ -9,6 +9,7 @@ from hypothesis import HealthCheck, settings
 settings.register_profile(
     "deterministic",
     derandomize=True,
+    database=None,  # CI and developers see the same examples; failures are pinned with @example
     deadline=None,
     max_examples=200,
     suppress_health_check=[HealthCheck.too_slow],
