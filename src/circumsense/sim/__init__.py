@@ -3,11 +3,13 @@
 :class:`SimSource` is a source like any other (it yields
 :class:`~circumsense.messages.RawFrame`), and, separately, the ground truth of
 every frame (:class:`Truth`). Every part is replaceable: a
-:class:`SensorResponse`, a :class:`Surface`, an :class:`ArcTrajectory`.
+:class:`SensorResponse`, a :class:`Surface` (plane, plate, sphere, straight or
+curved lumen, peristaltic wall), an :class:`ArcTrajectory`.
 See ``docs/simulator.md`` for the models and their parameters.
 """
 
 from circumsense.sim.electronics import Electronics, ElectronicsParams, NoiseProcess, UnitGains
+from circumsense.sim.lumens import CurvedTube, PeristalticTube, Sphere, Tube
 from circumsense.sim.mocap import MocapParams, MocapRecord, interpolate_mocap
 from circumsense.sim.motion import ArcTrajectory, Motion, SlowBendTrajectory, StraightTrajectory
 from circumsense.sim.optics import ReflectiveResponse, SensorResponse
@@ -21,6 +23,7 @@ __all__ = [
     "ApproachEvent",
     "ApproachSchedule",
     "ArcTrajectory",
+    "CurvedTube",
     "Electronics",
     "ElectronicsParams",
     "MocapParams",
@@ -28,15 +31,18 @@ __all__ = [
     "Motion",
     "MovingPlate",
     "NoiseProcess",
+    "PeristalticTube",
     "Plane",
     "ReflectiveResponse",
     "SensorResponse",
     "SimSource",
     "SlowBendTrajectory",
+    "Sphere",
     "StagePoints",
     "StraightTrajectory",
     "Surface",
     "Truth",
+    "Tube",
     "UnitGains",
     "World",
     "default_stage_distances",
