@@ -4,7 +4,8 @@ Steps, as a user with a ring would take them:
 
 1. calibrate each unit on the simulator's displacement stage (60 points, the
    paper's E2) and fit the logistic curves;
-2. run Algorithm 1 frame by frame on the simulated ring while plates approach
+2. run Algorithm 1 frame by frame on the simulated ring (every frame carried through the
+   wire protocol encoder and decoder, as from the firmware) while plates approach
    it from several directions and the robot bends;
 3. compare with ground truth (simulated motion capture, 180 Hz, ±0.1 mm) and
    write ``summary.json``, ``map.png`` and ``timeseries.png``.
@@ -27,7 +28,7 @@ from circumsense import __version__
 from circumsense.calibration import Calibration, fit_calibration, write_points_csv
 from circumsense.config import Config
 from circumsense.evaluation import Evaluator
-from circumsense.messages import FloatArray, MapUpdate
+from circumsense.messages import FloatArray, MapUpdate, RawFrame
 from circumsense.pipeline import Pipeline
 from circumsense.sim.scenario import demo_scenario
 from circumsense.sim.source import SimSource, Truth
@@ -79,6 +80,30 @@ class MocapAligner:
         return None
 
 
+class WireLoop:
+    """Carry simulated frames through the wire protocol, as the firmware and the serial reader do.
+
+    Each frame is encoded exactly as the Arduino firmware sends it (protocol v1: sync, sequence,
+    device µs, counts, CRC-16) and decoded by the host's :class:`~circumsense.io.protocol.FrameDecoder`,
+    so the demo exercises the same byte path as real hardware (without the port itself; ``sim://``
+    adds the port). The cable lengths travel beside, as the actuation input does.
+    """
+
+    def __init__(self, n_channels: int) -> None:
+        from circumsense.io.protocol import FrameDecoder
+
+        self.decoder = FrameDecoder(expected_channels=n_channels)
+
+    def carry(self, frame: RawFrame) -> RawFrame:
+        from circumsense.io.protocol import encode_frame
+
+        device_us = frame.device_t_us if frame.device_t_us is not None else round(frame.t_s * 1e6)
+        wire = encode_frame(frame.seq & 0xFFFF, device_us & 0xFFFFFFFF, frame.readings_counts)
+        (decoded,) = self.decoder.feed(wire)
+        return RawFrame(t_s=frame.t_s, seq=frame.seq, readings_counts=decoded.readings_counts,
+                        cable_lengths_mm=frame.cable_lengths_mm, device_t_us=device_us)
+
+
 @dataclass
 class DemoResult:
     summary: dict[str, Any]
@@ -89,7 +114,8 @@ class DemoResult:
 def run_demo(config: Config, *, seconds: float = 20.0, fast: bool = False, seed: int = 0,
              out_dir: Path | str = "demo-out", model: str = "logistic4",
              on_update: Callable[[MapUpdate], None] | None = None, figures: bool = True,
-             theta_max_rad: float = 0.5) -> DemoResult:
+             theta_max_rad: float = 0.5,
+             on_step: Callable[[RawFrame, MapUpdate], None] | None = None) -> DemoResult:
     """Calibrate, run and evaluate the pipeline on the simulator.
 
     Parameters
@@ -106,6 +132,9 @@ def run_demo(config: Config, *, seconds: float = 20.0, fast: bool = False, seed:
         the calibration are written (created if needed).
     on_update : callable, optional
         Called with every map update (the terminal status, a viewer).
+    on_step : callable, optional
+        Called with every frame and its map update (the viewer: the frame's cable
+        lengths give the backbone).
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -117,8 +146,10 @@ def run_demo(config: Config, *, seconds: float = 20.0, fast: bool = False, seed:
     aligner = MocapAligner()
     far = config.ranging.max_distance_mm
     pending: tuple[MapUpdate, Any, FloatArray] | None = None
+    wire = WireLoop(config.n_channels)
     wall0 = time.monotonic()
-    for frame, truth in source.frames(seconds):
+    for sim_frame, truth in source.frames(seconds):
+        frame = wire.carry(sim_frame)
         update = pipe.step(frame)
         aligner.push(truth)
         if pending is not None:
@@ -128,6 +159,8 @@ def run_demo(config: Config, *, seconds: float = 20.0, fast: bool = False, seed:
         pending = (update, frame, np.minimum(truth.gap_mm, far * 10))
         if on_update is not None:
             on_update(update)
+        if on_step is not None:
+            on_step(frame, update)
         if not fast:
             delay = wall0 + frame.t_s - time.monotonic()
             if delay > 0:
