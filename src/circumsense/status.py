@@ -20,8 +20,8 @@ _ANSI = {Zone.UNKNOWN: "\x1b[90m", Zone.SAFE: "\x1b[32m", Zone.WARNING: "\x1b[33
 
 
 def format_status(update: MapUpdate, unit_names: list[str], fps: float, extra: str = "",
-                  color: bool = False) -> str:
-    """One text block describing the map now."""
+                  color: bool = False, t_s: float | None = None) -> str:
+    """One text block describing the map now (``t_s``: the time to show, default the update's)."""
     cells = []
     for i, name in enumerate(unit_names):
         z = Zone(int(update.zones[i]))
@@ -29,7 +29,8 @@ def format_status(update: MapUpdate, unit_names: list[str], fps: float, extra: s
         gap_text = f"{gap:5.2f} mm" if np.isfinite(gap) else "   —    "
         text = f"{name:>10} {_ZONE_TEXT[z]:<9} {gap_text}"
         cells.append(f"{_ANSI[z]}{text}\x1b[0m" if color else text)
-    head = f"t = {update.t_s:8.2f} s   {fps:6.1f} frames/s   compute {1e3 * update.compute_s:6.3f} ms"
+    shown_t = update.t_s if t_s is None else t_s
+    head = f"t = {shown_t:8.2f} s   {fps:6.1f} frames/s   compute {1e3 * update.compute_s:6.3f} ms"
     if extra:
         head += f"   {extra}"
     return head + "\n" + "\n".join(cells)
@@ -48,6 +49,7 @@ class TerminalStatus:
         self._last_print = -1e9
         self._lines = 0
         self._stamps: deque[float] = deque(maxlen=200)
+        self._t0_s: float | None = None
 
     def fps(self) -> float:
         if len(self._stamps) < 2:
@@ -55,13 +57,22 @@ class TerminalStatus:
         span = self._stamps[-1] - self._stamps[0]
         return (len(self._stamps) - 1) / span if span > 0 else 0.0
 
-    def update(self, update: MapUpdate, extra: str = "", now: float | None = None) -> None:
+    def update(self, update: MapUpdate, extra: str = "", now: float | None = None,
+               fps: float | None = None) -> None:
+        """Show ``update`` if the last print is old enough.
+
+        Call it with every update (it measures the frame rate from the calls), or pass
+        ``fps`` when the caller knows the rate better (a serial link's health).
+        """
         now = time.monotonic() if now is None else now
         self._stamps.append(now)
-        if not self.enabled or now - self._last_print < self.every_s:
+        if self._t0_s is None:
+            self._t0_s = update.t_s
+        if not self.enabled or now - self._last_print < 0.9 * self.every_s:
             return
         self._last_print = now
-        text = format_status(update, self.unit_names, self.fps(), extra, color=self.tty)
+        text = format_status(update, self.unit_names, self.fps() if fps is None else fps, extra, color=self.tty,
+                             t_s=update.t_s - self._t0_s)
         if self.tty:
             if self._lines:
                 self.stream.write(f"\x1b[{self._lines}F\x1b[J")

@@ -17,7 +17,8 @@ from typing import Any, TextIO
 
 from circumsense.io.recording import Recorder
 from circumsense.io.source import Source
-from circumsense.messages import MapUpdate, Zone
+from circumsense.messages import MapUpdate
+from circumsense.status import TerminalStatus
 
 _SHORT = {"seq_gaps": "gaps", "frames_lost": "lost", "crc_errors": "crc", "frames_dropped": "dropped"}
 
@@ -34,29 +35,21 @@ class SessionStats:
     zone_counts: dict[str, int] = field(default_factory=dict)
 
 
-def status_line(update: MapUpdate | None, health: Any, names: list[str], elapsed_s: float) -> str:
-    """One terminal line: zones and gaps per unit, then the link."""
-    parts = [f"{elapsed_s:7.1f}s"]
-    if update is None:
-        parts.append("no frames yet")
-    else:
-        for i, name in enumerate(names[: update.n_units]):
-            z = Zone(int(update.zones[i])).name
-            g = update.gap_mm[i]
-            parts.append(f"{name} {z:<9} {'  -  ' if math.isnan(g) else f'{g:5.2f}'}mm")
+def link_text(health: Any) -> str:
+    """Link health in a few words: frame rate, gaps, losses, CRC errors, mode, connection."""
     h = health
-    if h is not None:
-        link = [f"{getattr(h, 'frames_per_s', math.nan):6.1f} Hz"]
-        for key in ("seq_gaps", "frames_lost", "crc_errors", "frames_dropped"):
-            if hasattr(h, key):
-                link.append(f"{_SHORT[key]} {getattr(h, key)}")
-        link.append(str(getattr(h, "mode", "")))
-        link.append("connected" if getattr(h, "connected", True) else "DISCONNECTED")
-        age = getattr(h, "last_frame_age_s", 0.0)
-        if age > 0.2 and math.isfinite(age):
-            link.append(f"silent {age:.1f}s")
-        parts.append(" ".join(link))
-    return " | ".join(parts)
+    if h is None:
+        return ""
+    link = [f"{getattr(h, 'frames_per_s', math.nan):6.1f} Hz"]
+    for key in ("seq_gaps", "frames_lost", "crc_errors", "frames_dropped"):
+        if hasattr(h, key):
+            link.append(f"{_SHORT[key]} {getattr(h, key)}")
+    link.append(str(getattr(h, "mode", "")))
+    link.append("connected" if getattr(h, "connected", True) else "DISCONNECTED")
+    age = getattr(h, "last_frame_age_s", 0.0)
+    if age > 0.2 and math.isfinite(age):
+        link.append(f"silent {age:.1f}s")
+    return "link " + " ".join(link)
 
 
 def sim_truth_queue(source: Source) -> Any:
@@ -82,9 +75,11 @@ def run_session(source: Source, pipeline: Any, *, seconds: float | None = None,
         Gets every frame, its update and ranges, and the simulator's truth when
         the source is a ``sim://`` port.
     status : text stream or None
-        Where the status line goes (``\\r``-refreshed); None for quiet.
+        Where the live status goes (redrawn in place on a terminal, a line per second
+        otherwise; :class:`circumsense.status.TerminalStatus`); None for quiet.
     """
     names = pipeline.config.unit_names()
+    printer = TerminalStatus(names, stream=status) if status is not None else None
     stats = SessionStats()
     truth_q = sim_truth_queue(source) if recorder is not None else None
     t0 = time.monotonic()
@@ -117,15 +112,13 @@ def run_session(source: Source, pipeline: Any, *, seconds: float | None = None,
                             if seq == frame.seq:
                                 recorder.write_truth(frame.t_s, truth, seq=seq)
                                 stats.truths += 1
-            if status is not None and now - last_status >= status_interval_s:
+            if printer is not None and last_update is not None and now - last_status >= printer.every_s:
                 last_status = now
-                status.write("\r" + status_line(last_update, source.health(), names, now - t0) + "\x1b[K")
-                status.flush()
+                health = source.health()
+                printer.update(last_update, extra=link_text(health), now=now,
+                               fps=getattr(health, "frames_per_s", None))
     finally:
         stats.duration_s = time.monotonic() - t0
         stats.last_update = last_update
         stats.health = source.health()
-        if status is not None:
-            status.write("\n")
-            status.flush()
     return stats
