@@ -30,3 +30,7 @@ class DeviceError(CircumsenseError, OSError):
 
 class RecordingError(CircumsenseError, ValueError):
     """A recording file is unreadable or lacks what was asked of it."""
+
+
+class ViewerError(CircumsenseError, RuntimeError):
+    """The optional live viewer (rerun) is not installed or could not be started."""

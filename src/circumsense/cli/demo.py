@@ -7,6 +7,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from circumsense.viz.viewer_cli import add_viewer_options, sink_from_args
+
 
 def add_parser(sub: Any) -> None:
     p: argparse.ArgumentParser = sub.add_parser(
@@ -22,6 +24,7 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--model", choices=("logistic3", "logistic4"), default="logistic4",
                    help="calibration model fitted on the stage (default logistic4)")
     p.add_argument("--quiet", action="store_true", help="no live status")
+    add_viewer_options(p)
     p.set_defaults(func=run)
 
 
@@ -34,12 +37,17 @@ def run(args: argparse.Namespace) -> int:
     if args.seconds <= 0:
         raise ConfigError(f"--seconds = {args.seconds}: expected a duration > 0 s")
     config = load_config(args.config)
+    sink = sink_from_args(args, config)
     status = TerminalStatus(config.unit_names(), enabled=not args.quiet)
     print(f"circumsense demo: {config.source}, {config.n_units} units, {args.seconds:g} s "
           f"{'as fast as possible' if args.fast else 'in real time'}, seed {args.seed}")
     print("calibrating each unit on the simulated displacement stage (60 points) ...")
-    result = run_demo(config, seconds=args.seconds, fast=args.fast, seed=args.seed, out_dir=args.out,
-                      model=args.model, on_update=status.update)
+    try:
+        result = run_demo(config, seconds=args.seconds, fast=args.fast, seed=args.seed, out_dir=args.out,
+                          model=args.model, on_update=status.update, on_step=None if sink is None else sink.on_step)
+    finally:
+        if sink is not None:
+            sink.close(wait=args.viewer == "web")
     s = result.summary
     rmse = s["rmse_mm"]["overall"]
     lat = s["intrusion_latency_ms"]

@@ -7,12 +7,23 @@ import json
 from pathlib import Path
 from typing import Any
 
+from circumsense.viz.viewer_cli import add_viewer_options, sink_from_args, viewer_wanted
+
 
 def _replay(args: argparse.Namespace) -> int:
     from circumsense.io.replay import replay_recording
 
-    result = replay_recording(args.file, pace="fast" if args.fast else "recorded",
-                              evaluate=args.summary is not None)
+    sink = None
+    if viewer_wanted(args):
+        from circumsense.io.recording import RecordingReader
+
+        sink = sink_from_args(args, RecordingReader(args.file).config)
+    try:
+        result = replay_recording(args.file, pace="fast" if args.fast else "recorded",
+                                  evaluate=args.summary is not None, on_step=None if sink is None else sink.on_step)
+    finally:
+        if sink is not None:
+            sink.close(wait=args.viewer == "web")
     print(f"circumsense: replayed {result.frames} frames; {result.compared} recorded map updates compared, "
           f"{result.mismatches} mismatches"
           + (" (bit-identical)" if result.mismatches == 0 and result.compared == result.frames else "")
@@ -37,4 +48,5 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--fast", action="store_true", help="as fast as possible (default: recorded pace)")
     p.add_argument("--summary", type=Path, metavar="OUT.json",
                    help="write the demo's summary.json figures (needs recorded truth, e.g. from sim://)")
+    add_viewer_options(p)
     p.set_defaults(func=_replay)

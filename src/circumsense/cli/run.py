@@ -11,6 +11,8 @@ import urllib.parse
 from pathlib import Path
 from typing import Any
 
+from circumsense.viz.viewer_cli import add_viewer_options, sink_from_args, viewer_wanted
+
 
 def add_live_options(p: argparse.ArgumentParser) -> None:
     """Options common to ``run`` and ``record``."""
@@ -25,6 +27,7 @@ def add_live_options(p: argparse.ArgumentParser) -> None:
                    help="listen on 127.0.0.1:UDP_PORT for cable lengths, one 'q1,q2,q3' line per "
                         "datagram (docs/hardware.md); 0 picks a free port")
     p.add_argument("--quiet", action="store_true", help="no status line")
+    add_viewer_options(p)
 
 
 def _sim_seed(url: str) -> int:
@@ -89,12 +92,17 @@ def live(args: argparse.Namespace, record_path: Path | None) -> int:
     from circumsense.io.recording import Recorder
     from circumsense.io.session import run_session
 
+    viewer_wanted(args)  # fail before opening the port if the viewer extra is missing
     config, calibration, source, pipeline, server = open_live(args)
     recorder = Recorder(record_path, config, calibration) if record_path is not None else None
     interrupted = False
+    sink = None
     try:
         try:
-            stats = run_session(source, pipeline, seconds=args.seconds, recorder=recorder,
+            from circumsense.viz.rerun_viewer import viewed
+
+            sink = sink_from_args(args, config, health=source.health)
+            stats = run_session(source, viewed(pipeline, sink), seconds=args.seconds, recorder=recorder,
                                 status=None if args.quiet else sys.stderr)
         except KeyboardInterrupt:
             interrupted = True
@@ -105,6 +113,8 @@ def live(args: argparse.Namespace, record_path: Path | None) -> int:
             server.close()
         if recorder is not None:
             recorder.close()
+        if sink is not None:
+            sink.close(wait=args.viewer == "web")
     h = source.health()
     frames = h.frames_ok if stats is None else stats.frames
     print(f"circumsense: {frames} frames{' (interrupted)' if interrupted else ''}; link: "

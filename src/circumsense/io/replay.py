@@ -10,6 +10,7 @@ against the true gap at each frame.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -18,6 +19,7 @@ import numpy as np
 
 from circumsense.errors import RecordingError
 from circumsense.io.recording import ReplaySource, updates_equal
+from circumsense.messages import MapUpdate, RawFrame
 
 
 @dataclass
@@ -42,7 +44,8 @@ def _truth_gaps(reader: Any) -> dict[int, np.ndarray]:
     return out
 
 
-def replay_recording(path: str | Path, pace: str = "fast", evaluate: bool = False) -> ReplayResult:
+def replay_recording(path: str | Path, pace: str = "fast", evaluate: bool = False,
+                     on_step: Callable[[RawFrame, MapUpdate], None] | None = None) -> ReplayResult:
     """Re-run the pipeline on a recording.
 
     Parameters
@@ -51,6 +54,8 @@ def replay_recording(path: str | Path, pace: str = "fast", evaluate: bool = Fals
     pace : {"fast", "recorded"}
     evaluate : bool
         Also build the summary.json figures (``result.summary``) from recorded truth.
+    on_step : callable, optional
+        Called with every frame and its re-computed map update (the viewer).
 
     Raises
     ------
@@ -74,6 +79,8 @@ def replay_recording(path: str | Path, pace: str = "fast", evaluate: bool = Fals
     result = ReplayResult(truths=len(truths))
     for frame in source:
         update = pipeline.step(frame)
+        if on_step is not None:
+            on_step(frame, update)
         result.frames += 1
         ref = next(recorded, None)
         if ref is not None:
