@@ -10,8 +10,12 @@ into volts and counts.
 
 from __future__ import annotations
 
+import hashlib
 import math
+import os
 from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
 from typing import Protocol
 
 import numpy as np
@@ -105,3 +109,240 @@ class ReflectiveResponse:
         c = np.minimum(np.maximum(cos_incidence, 0.0), 1.0)
         tilt = c if self.tilt_exponent == 1.0 else c**self.tilt_exponent
         return self.distance_profile(gap_mm) * tilt * (np.asarray(albedo) * (1.0 / self.reference_albedo))
+
+
+@dataclass(frozen=True)
+class RadiometricParams:
+    """Geometry and surface model of the radiometric emitter-detector integral (SPEC §7).
+
+    Attributes
+    ----------
+    separation_mm : float
+        Emitter-detector centre distance, mm (NJL5901R-2 class parts: 0.8 mm).
+    emitter_exponent, detector_exponent : float
+        Angular patterns ``cos^m`` of the emitter's intensity and ``cos^n`` of the
+        detector's responsivity (lens-less dies in a shallow cup, assumed m = n = 2).
+    minnaert_k : float
+        Minnaert exponent of the wet-tissue BRDF, ``f ∝ (cos i cos o)^(k-1)``
+        (k = 1: Lambertian; k > 1 darkens oblique views; assumed 1.7, which gives
+        the tilt factors of SPEC §7 near the working range).
+    subsurface_share : float
+        Share of the diffuse light that re-emerges after diffusing in the tissue
+        (the rest reflects at the surface), in [0, 1] (assumed 0.5: gives the contact floor).
+    diffusion_length_mm : float
+        Length of the exponential sub-surface spread kernel ``exp(-ρ/ℓ)``, mm
+        (~ a third of the transport length 1/μs' ≈ 1.4 mm of tissue at 900 nm;
+        assumed 0.25 mm).
+    fresnel : float
+        Specular reflectance of the wet film at normal incidence (water: 0.02).
+    reference_albedo : float
+        Diffuse albedo at which the peak response is 1 (tissue 0.35).
+    """
+
+    separation_mm: float = 0.8
+    emitter_exponent: float = 2.0
+    detector_exponent: float = 2.0
+    minnaert_k: float = 1.7
+    subsurface_share: float = 0.5
+    diffusion_length_mm: float = 0.25
+    fresnel: float = 0.02
+    reference_albedo: float = 0.35
+
+    def __post_init__(self) -> None:
+        checks = {
+            "separation_mm": self.separation_mm > 0,
+            "emitter_exponent": self.emitter_exponent >= 0,
+            "detector_exponent": self.detector_exponent >= 0,
+            "minnaert_k": self.minnaert_k >= 1.0,
+            "subsurface_share": 0.0 <= self.subsurface_share <= 1.0,
+            "diffusion_length_mm": self.diffusion_length_mm > 0,
+            "fresnel": 0.0 <= self.fresnel < 1.0,
+            "reference_albedo": self.reference_albedo > 0,
+        }
+        for name, ok in checks.items():
+            if not ok:
+                raise ConfigError(f"RadiometricParams.{name} = {getattr(self, name)!r}: out of range "
+                                  "(see the attribute's documentation)")
+
+
+#: Tabulation grid: gaps (mm; fine in the near field) and tilts (rad).
+_GAP_GRID_MM = np.array([0.0, 0.05, 0.1, 0.15, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 1.0, 1.2, 1.4, 1.6,
+                         1.8, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0])
+_TILT_GRID_RAD = np.radians(np.arange(0.0, 76.0, 15.0))
+
+
+def _diffuse_integral(p: RadiometricParams, gap_mm: float, tilt_rad: float, tilt_azimuth_rad: float,
+                      n_grid: int = 200) -> tuple[float, float]:
+    """Raw (unnormalised) diffuse and specular signal for a plane at ``gap_mm`` along the unit's axis.
+
+    Emitter at ``(-s/2, 0, 0)``, detector at ``(+s/2, 0, 0)``, both facing +z;
+    the plane passes through ``(0, 0, gap)`` with its normal tilted by
+    ``tilt_rad`` toward azimuth ``tilt_azimuth_rad``. Diffuse: the irradiance
+    ``E(x) = cos^m(θ_e) cos^k(i) / r_e²`` on a grid of the plane, a share spread
+    by the sub-surface kernel (FFT convolution), seen with
+    ``cos^n(θ_d) cos^k(o) / r_d²``. Specular: the emitter's mirror image seen
+    by the detector, ``cos^m cos^n / |E' - D|²`` at the reflection point.
+    """
+    from scipy.signal import fftconvolve
+
+    s, m, n, k = p.separation_mm, p.emitter_exponent, p.detector_exponent, p.minnaert_k
+    h = max(gap_mm, 1e-3)
+    nrm = -np.array([math.sin(tilt_rad) * math.cos(tilt_azimuth_rad),
+                     math.sin(tilt_rad) * math.sin(tilt_azimuth_rad), math.cos(tilt_rad)])  # toward the unit
+    u = np.cross(nrm, [0.0, 1.0, 0.0] if abs(nrm[1]) < 0.9 else [1.0, 0.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(nrm, u)
+    half = 4.0 * h + 2.0 + 6.0 * p.diffusion_length_mm
+    g = np.linspace(-half, half, n_grid)
+    du = float(g[1] - g[0])
+    uu, vv = np.meshgrid(g, g, indexing="ij")
+    x = np.array([0.0, 0.0, h]) + uu[..., None] * u + vv[..., None] * v
+    emitter, detector = np.array([-s / 2, 0.0, 0.0]), np.array([s / 2, 0.0, 0.0])
+
+    def pattern(origin: FloatArray, exponent: float) -> FloatArray:
+        r = x - origin
+        dist = np.linalg.norm(r, axis=-1)
+        c_axis, c_surf = r[..., 2] / dist, -(r @ nrm) / dist
+        ok = (c_axis > 0) & (c_surf > 0)
+        return np.where(ok, np.abs(c_axis) ** exponent * np.abs(c_surf) ** k / (dist * dist), 0.0)
+
+    irr, view = pattern(emitter, m), pattern(detector, n)
+    kernel = np.exp(-np.hypot(uu, vv) / p.diffusion_length_mm)
+    kernel /= kernel.sum()
+    spread = fftconvolve(irr, kernel, mode="same")
+    diffuse = float((((1.0 - p.subsurface_share) * irr + p.subsurface_share * spread) * view).sum() * du * du)
+    # Specular: mirror the emitter in the plane; the path E' -> D crosses the plane at the reflection point.
+    q = np.array([0.0, 0.0, h])
+    image = emitter - 2.0 * ((emitter - q) @ nrm) * nrm
+    path = detector - image
+    length = float(np.linalg.norm(path))
+    c_det = -path[2] / length  # the detector looks toward the image, along -path
+    t = ((q - image) @ nrm) / (path @ nrm)
+    hit = image + t * path
+    c_emit = (hit - emitter)[2] / float(np.linalg.norm(hit - emitter))
+    specular = (c_emit ** m * c_det ** n / length ** 2) if (c_det > 0 and c_emit > 0) else 0.0
+    return diffuse, float(specular)
+
+
+@lru_cache(maxsize=8)
+def radiometric_table(p: RadiometricParams) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Tabulated response: ``(gap_grid_mm, tilt_grid_rad, diffuse, specular)``, tables (n_gap, n_tilt).
+
+    Both tables are relative to the diffuse peak at normal incidence on the
+    reference albedo (= 1); tilted planes are averaged over a tilt toward and
+    across the emitter-detector baseline (the world cast gives the incidence
+    angle, not its azimuth). Computed once per parameter set (a few seconds) and cached in
+    memory and on disk (``$XDG_CACHE_HOME/circumsense``; ``CIRCUMSENSE_NO_CACHE=1`` turns the file off).
+    """
+    gaps, tilts = _GAP_GRID_MM, _TILT_GRID_RAD
+    cache = _cache_file(p)
+    if cache is not None and cache.exists():
+        try:
+            with np.load(cache) as z:
+                if z["diffuse"].shape == (gaps.size, tilts.size):
+                    return gaps, tilts, z["diffuse"], z["specular"]
+        except (OSError, ValueError, KeyError):
+            pass  # a damaged cache is recomputed
+    diff = np.empty((gaps.size, tilts.size))
+    spec = np.empty_like(diff)
+    s, m, n, k, ell = (p.separation_mm, p.emitter_exponent, p.detector_exponent, p.minnaert_k,
+                       p.diffusion_length_mm)
+    # Contact (gap -> 0): the patterns collapse onto the dies with weights 2π/(m+k) and 2π/(n+k); only
+    # light diffusing the separation s under the surface reaches the detector: K(s) = exp(-s/ℓ) / (2π ℓ²).
+    contact = (p.subsurface_share * (2 * math.pi / (m + k)) * (2 * math.pi / (n + k))
+               * math.exp(-s / ell) / (2 * math.pi * ell * ell))
+    diff[0, :], spec[0, :] = contact, 0.0
+    for j, beta in enumerate(tilts):
+        azimuths = (0.0,) if beta == 0.0 else (0.0, math.pi / 2)
+        for i, d in enumerate(gaps):
+            if i == 0:
+                continue
+            vals = [_diffuse_integral(p, float(d), float(beta), a) for a in azimuths]
+            diff[i, j] = sum(v[0] for v in vals) / len(vals)
+            spec[i, j] = sum(v[1] for v in vals) / len(vals)
+    peak = diff[:, 0].max()
+    # Diffuse radiance carries ρ/π, the specular film its Fresnel reflectance: weight the two accordingly.
+    spec *= p.fresnel * math.pi / p.reference_albedo
+    diff, spec = diff / peak, spec / peak
+    if cache is not None:
+        try:
+            cache.parent.mkdir(parents=True, exist_ok=True)
+            tmp = cache.with_suffix(f".{os.getpid()}.tmp.npz")
+            np.savez(tmp, diffuse=diff, specular=spec)
+            os.replace(tmp, cache)
+        except OSError:
+            pass  # read-only home: recompute next time
+    return gaps, tilts, diff, spec
+
+
+#: Bump when the integral or the grids change, so stale caches are not read.
+_TABLE_VERSION = 1
+
+
+def _cache_file(p: RadiometricParams) -> Path | None:
+    """Where the table of ``p`` is cached (``$XDG_CACHE_HOME/circumsense``), None if caching is off
+    (``CIRCUMSENSE_NO_CACHE=1``)."""
+    if os.environ.get("CIRCUMSENSE_NO_CACHE"):
+        return None
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    key = hashlib.sha256(repr((_TABLE_VERSION, p, _GAP_GRID_MM.tolist(), _TILT_GRID_RAD.tolist())).encode())
+    return base / "circumsense" / f"radiometric-{key.hexdigest()[:16]}.npz"
+
+
+@dataclass(frozen=True)
+class RadiometricResponse:
+    """The emitter-detector integral of :class:`RadiometricParams`, tabulated and interpolated.
+
+    ``r = (albedo / reference_albedo) D(d, tilt) + wetness S(d, tilt)`` with
+    ``D``, ``S`` from :func:`radiometric_table` (bilinear interpolation; beyond
+    the table's 6 mm both fall as 1/d², their far-field law). Cost per call:
+    a few µs for a handful of rays.
+
+    Attributes
+    ----------
+    params : RadiometricParams
+    wetness : float
+        Scale of the specular film, 0 (dry) to 1 (a continuous water film); default 0.5 (a
+        patchy film: ~4 % of the peak signal is specular).
+    """
+
+    params: RadiometricParams = RadiometricParams()
+    wetness: float = 0.5
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.wetness <= 1.0:
+            raise ConfigError(f"RadiometricResponse.wetness = {self.wetness}: expected 0 <= x <= 1")
+
+    def tables(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """``(gap_grid_mm, tilt_grid_rad, diffuse, specular)`` of :func:`radiometric_table`."""
+        return radiometric_table(self.params)
+
+    def __call__(self, gap_mm: FloatArray, cos_incidence: FloatArray, albedo: FloatArray) -> FloatArray:
+        """Relative response, shape (n,); ~0 where ``gap_mm`` is inf."""
+        gaps, tilts, corners = _corner_table(self.params)
+        g = np.minimum(np.maximum(np.asarray(gap_mm, dtype=np.float64), 0.0), 1e3)
+        beta = np.arccos(np.minimum(np.maximum(np.asarray(cos_incidence, dtype=np.float64), 0.0), 1.0))
+        gi = np.minimum(g, gaps[-1])
+        i = np.minimum(np.searchsorted(gaps, gi, side="right") - 1, gaps.size - 2)
+        wi = (gi - gaps[i]) / (gaps[i + 1] - gaps[i])
+        bi = np.minimum(beta, tilts[-1])
+        j = np.minimum(np.searchsorted(tilts, bi, side="right") - 1, tilts.size - 2)
+        wj = (bi - tilts[j]) / (tilts[j + 1] - tilts[j])
+        c = corners[i, j]  # (n, 2, 4): [diffuse, specular] x corners (i,j), (i,j+1), (i+1,j), (i+1,j+1)
+        w = np.stack([(1 - wi) * (1 - wj), (1 - wi) * wj, wi * (1 - wj), wi * wj], axis=-1)  # (n, 4)
+        both = np.einsum("nkc,nc->nk", c, w)
+        a = np.asarray(albedo, dtype=np.float64) * (1.0 / self.params.reference_albedo)
+        far = (gaps[-1] / np.maximum(g, gaps[-1])) ** 2
+        # Past the table's last tilt the response fades linearly to 0 at grazing incidence.
+        graze = np.minimum((math.pi / 2 - beta) / (math.pi / 2 - tilts[-1]), 1.0)
+        return (a * both[:, 0] + self.wetness * both[:, 1]) * (far * graze)
+
+
+@lru_cache(maxsize=8)
+def _corner_table(p: RadiometricParams) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The tables rearranged for one gather per call: ``corners[i, j] (2, 4)`` for cell (i, j)."""
+    gaps, tilts, diff, spec = radiometric_table(p)
+    t = np.stack([diff, spec])  # (2, n_gap, n_tilt)
+    pad = np.pad(t, ((0, 0), (0, 1), (0, 1)), mode="edge")
+    corners = np.stack([pad[:, :-1, :-1], pad[:, :-1, 1:], pad[:, 1:, :-1], pad[:, 1:, 1:]], axis=-1)
+    return gaps, tilts, np.ascontiguousarray(corners.transpose(1, 2, 0, 3))

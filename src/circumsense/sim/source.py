@@ -27,7 +27,7 @@ from circumsense.sensing import SensorLayout
 from circumsense.sim.electronics import Electronics, ElectronicsParams, UnitGains
 from circumsense.sim.mocap import MocapParams
 from circumsense.sim.motion import Motion
-from circumsense.sim.optics import ReflectiveResponse, SensorResponse
+from circumsense.sim.optics import RadiometricResponse, SensorResponse
 from circumsense.sim.stage import StagePoints, displacement_stage
 from circumsense.sim.world import World
 
@@ -100,7 +100,7 @@ class SimSource:
     seed : int
         The only source of randomness.
     response : SensorResponse, optional
-        Default :class:`ReflectiveResponse`.
+        Default :class:`RadiometricResponse` (the tabulated emitter-detector integral).
     electronics : ElectronicsParams, optional
         Default :class:`ElectronicsParams`.
     mocap : MocapParams or None
@@ -131,7 +131,7 @@ class SimSource:
         self.world = world
         self.motion = motion
         self.layout = SensorLayout.from_config(config)
-        self.response: SensorResponse = response if response is not None else ReflectiveResponse()
+        self.response: SensorResponse = response if response is not None else RadiometricResponse()
         self.electronics_params = electronics if electronics is not None else ElectronicsParams()
         self.mocap_params = mocap
         self.seed = seed
