@@ -96,9 +96,9 @@ def test_contact_value_is_the_limit_of_the_integral() -> None:
 
 
 def test_bad_parameters_name_the_field() -> None:
-    with pytest.raises(ConfigError, match="RadiometricParams.subsurface_share"):
+    with pytest.raises(ConfigError, match=r"RadiometricParams\.subsurface_share"):
         RadiometricParams(subsurface_share=1.5)
-    with pytest.raises(ConfigError, match="RadiometricParams.minnaert_k"):
+    with pytest.raises(ConfigError, match=r"RadiometricParams\.minnaert_k"):
         RadiometricParams(minnaert_k=0.5)
-    with pytest.raises(ConfigError, match="RadiometricResponse.wetness"):
+    with pytest.raises(ConfigError, match=r"RadiometricResponse\.wetness"):
         RadiometricResponse(wetness=2.0)
