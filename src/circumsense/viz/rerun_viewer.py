@@ -97,8 +97,8 @@ def default_blueprint(config: Config) -> Any:
     ring = config.rings[0]
     seg = config.segments[ring.segment]
     z_mm = sum(s.length_mm for s in config.segments[: ring.segment]) + seg.length_mm * ring.disk / seg.n_disks
-    reach_mm = 1.4 * sum(s.length_mm for s in config.segments)
-    eye = rrb.EyeControls3D(position=[0.75 * reach_mm, -0.55 * reach_mm, z_mm + 0.35 * reach_mm],
+    reach_mm = sum(s.length_mm for s in config.segments)
+    eye = rrb.EyeControls3D(position=[0.7 * reach_mm, -0.45 * reach_mm, z_mm + 0.3 * reach_mm],
                             look_target=[0.0, 0.0, z_mm], eye_up=[0.0, 0.0, 1.0])
     return rrb.Blueprint(
         rrb.Horizontal(
@@ -111,7 +111,7 @@ def default_blueprint(config: Config) -> Any:
             rrb.Spatial3DView(name="robot and map", origin="world", eye_controls=eye),
             column_shares=[2, 3],
         ),
-        rrb.TimePanel(timeline="device_time", play_state="following"),
+        rrb.TimePanel(timeline="device_time", play_state="following", state="collapsed"),
         collapse_panels=True,
     )
 
@@ -153,7 +153,7 @@ class RerunSink:
     """
 
     def __init__(self, config: Config, *, recording: Any = None, health: Callable[[], Any] | None = None,
-                 disks_every: int = 5, health_every: int = 10, plane_half_mm: float = 1.0) -> None:
+                 disks_every: int = 5, health_every: int = 10, plane_half_mm: float = 1.5) -> None:
         rr = require_rerun()
         if isinstance(disks_every, bool) or not isinstance(disks_every, int) or disks_every < 1:
             raise ViewerError(f"disks_every = {disks_every!r}: expected an integer >= 1")
@@ -301,7 +301,7 @@ class RerunSink:
         length = np.where(np.isfinite(update.gap_mm), update.gap_mm, self.max_distance_mm)
         names = np.asarray(self.unit_names)
         rec.log("world/map/rays", rr.Arrows3D(origins=p[posed], vectors=o[posed] * length[posed, None],
-                                              colors=colors[posed], radii=0.12, labels=names[posed],
+                                              colors=colors[posed], radii=0.15, labels=names[posed],
                                               show_labels=False))
         pts = update.p_world_obstacle_mm
         seen = np.isfinite(pts).all(axis=1) & posed
