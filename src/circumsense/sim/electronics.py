@@ -57,6 +57,23 @@ class ElectronicsParams:
         Probability that a sample carries a spike (SPEC §7: 0.1-0.5 %).
     spike_min_counts, spike_max_counts : float
         Spike magnitude range, counts, uniform, random sign.
+    flicker_v : float
+        Peak-to-peak ambient lamp flicker at the output, V (0: none). The
+        ambient is ``ambient_v + flicker_v (1 + cos(2π f t)) / 2`` at the
+        sample instant: at exactly 100 Hz sampling, 100 Hz flicker (50 Hz mains)
+        aliases to a constant and 120 Hz (60 Hz mains) to 20 Hz.
+    flicker_hz : float
+        Flicker frequency, Hz (twice the mains frequency).
+    sample_jitter_s : float
+        σ of the sample instant's jitter about its nominal time, s (0: none).
+    crosstalk : float
+        Share of each neighbouring unit's (same ring, adjacent index) optical
+        response that leaks into a unit's detector (0: none; assumed 0-0.05).
+    led_tempco_per_k : float
+        Relative LED output change per kelvin (IR LEDs: about -0.4 %/K).
+    led_warmup_k, led_warmup_tau_s : float
+        LED junction warm-up ``ΔT(t) = led_warmup_k (1 - exp(-t / τ))`` after
+        power-on, K and s (0 K: no drift, the default).
     """
 
     v_ref_v: float = 5.0
@@ -75,6 +92,13 @@ class ElectronicsParams:
     spike_rate: float = 0.002
     spike_min_counts: float = 5.0
     spike_max_counts: float = 50.0
+    flicker_v: float = 0.0
+    flicker_hz: float = 100.0
+    sample_jitter_s: float = 0.0
+    crosstalk: float = 0.0
+    led_tempco_per_k: float = -0.004
+    led_warmup_k: float = 0.0
+    led_warmup_tau_s: float = 60.0
 
     def __post_init__(self) -> None:
         checks = {
@@ -90,11 +114,32 @@ class ElectronicsParams:
             "drift_cutoff_hz": self.drift_cutoff_hz > 0,
             "spike_rate": 0 <= self.spike_rate <= 1,
             "spike_min_counts": 0 <= self.spike_min_counts <= self.spike_max_counts,
+            "flicker_v": self.flicker_v >= 0,
+            "flicker_hz": self.flicker_hz >= 0,
+            "sample_jitter_s": self.sample_jitter_s >= 0,
+            "crosstalk": 0 <= self.crosstalk < 0.5,
+            "led_tempco_per_k": abs(self.led_tempco_per_k) < 0.1,
+            "led_warmup_k": self.led_warmup_k >= 0,
+            "led_warmup_tau_s": self.led_warmup_tau_s > 0,
         }
         for name, ok in checks.items():
             if not ok:
                 raise ConfigError(f"ElectronicsParams.{name} = {getattr(self, name)!r}: out of range "
                                   "(see the attribute's documentation)")
+
+    def ambient_at(self, t_s: float | FloatArray) -> float | FloatArray:
+        """Common ambient offset at sample instants ``t_s``, V (steady + lamp flicker)."""
+        if self.flicker_v == 0.0:
+            return self.ambient_v
+        return self.ambient_v + 0.5 * self.flicker_v * (1.0 + np.cos(2.0 * math.pi * self.flicker_hz *
+                                                                      np.asarray(t_s)))
+
+    def led_gain_at(self, t_s: float | FloatArray) -> float | FloatArray:
+        """LED output relative to cold, ``1 + tempco ΔT(t)`` (1 without warm-up)."""
+        if self.led_warmup_k == 0.0:
+            return 1.0
+        return 1.0 + self.led_tempco_per_k * self.led_warmup_k * (
+            1.0 - np.exp(-np.asarray(t_s) / self.led_warmup_tau_s))
 
     @property
     def full_scale_counts(self) -> int:
@@ -135,9 +180,17 @@ class UnitGains:
         return int(self.peak_v.shape[0])
 
 
-def volts_from_response(relative: FloatArray, gains: UnitGains, params: ElectronicsParams) -> FloatArray:
-    """Noise-free output voltage, V, of units seeing ``relative`` response, shape (..., n_units)."""
-    v_lin = gains.peak_v * relative + gains.dark_v + params.ambient_v
+def volts_from_response(relative: FloatArray, gains: UnitGains, params: ElectronicsParams,
+                        t_s: float | FloatArray | None = None) -> FloatArray:
+    """Noise-free output voltage, V, of units seeing ``relative`` response, shape (..., n_units).
+
+    ``t_s`` (scalar, or shape (n_samples, 1) for a block) sets the ambient flicker
+    phase and the LED warm-up; None: steady ambient, cold LED.
+    """
+    if t_s is None:
+        v_lin = gains.peak_v * relative + gains.dark_v + params.ambient_v
+    else:
+        v_lin = gains.peak_v * params.led_gain_at(t_s) * relative + gains.dark_v + params.ambient_at(t_s)
     return params.saturation_v * np.tanh(v_lin / params.saturation_v)
 
 
@@ -230,9 +283,12 @@ class Electronics:
         self.gains = gains if gains is not None else UnitGains.draw(params, n_units, rng)
         self.noise = NoiseProcess(params, n_units, fs_hz, rng)
 
-    def sample(self, relative: FloatArray) -> FloatArray:
-        """One sample of every unit, counts, shape (n_units,), from responses of shape (n_units,)."""
-        volts = volts_from_response(relative, self.gains, self.params)
+    def sample(self, relative: FloatArray, t_s: float | None = None) -> FloatArray:
+        """One sample of every unit, counts, shape (n_units,), from responses of shape (n_units,).
+
+        ``t_s``: the sample instant, s (ambient flicker, LED warm-up); None ignores both.
+        """
+        volts = volts_from_response(relative, self.gains, self.params, t_s)
         return counts_from_volts(volts, self.noise.next_one(), self.params)
 
     def sample_block(self, relative: FloatArray) -> FloatArray:

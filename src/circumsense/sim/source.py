@@ -135,13 +135,16 @@ class SimSource:
         self.electronics_params = electronics if electronics is not None else ElectronicsParams()
         self.mocap_params = mocap
         self.seed = seed
-        ss_gains, ss_noise, ss_encoder, ss_mocap, self._ss_spare = np.random.SeedSequence(seed).spawn(5)
+        # spawn(6)[:5] equals spawn(5): the jitter stream was added without changing the others.
+        ss_gains, ss_noise, ss_encoder, ss_mocap, self._ss_spare, ss_jitter = np.random.SeedSequence(seed).spawn(6)
         n_units = self.layout.n_units
         gains = UnitGains.draw(self.electronics_params, n_units, np.random.default_rng(ss_gains))
         self.electronics = Electronics(self.electronics_params, n_units, config.rate_hz,
                                        np.random.default_rng(ss_noise), gains=gains)
         self._rng_encoder = np.random.default_rng(ss_encoder)
         self._rng_mocap = np.random.default_rng(ss_mocap)
+        self._rng_jitter = np.random.default_rng(ss_jitter)
+        self._crosstalk = self._crosstalk_matrix(self.electronics_params.crosstalk)
         self._channels = np.asarray(config.unit_channels, dtype=np.intp)
         self._n_channels = config.n_channels
         self._disks = list(self.layout.disks)
@@ -154,6 +157,18 @@ class SimSource:
     @property
     def n_units(self) -> int:
         return self.layout.n_units
+
+    def _crosstalk_matrix(self, share: float) -> FloatArray | None:
+        """``M (n_units, n_units)``: identity plus ``share`` between adjacent units of one ring; None if 0."""
+        if share == 0.0:
+            return None
+        n = self.layout.n_units
+        ring = self.layout.ring_of_unit
+        m = np.eye(n)
+        for i in range(n - 1):
+            if ring[i] == ring[i + 1]:
+                m[i, i + 1] = m[i + 1, i] = share
+        return m
 
     def time_of(self, seq: int) -> float:
         """Simulated time of frame ``seq``, s."""
@@ -183,8 +198,13 @@ class SimSource:
         """Advance one sample period: the frame and the truth of that instant."""
         seq = self.seq
         t = self.time_of(seq)
-        q, T, p, o, gap, cos_inc, albedo = self.true_state(t)
-        counts = self.electronics.sample(self.response(gap, cos_inc, albedo))
+        jitter = self.electronics_params.sample_jitter_s
+        t_sample = t + jitter * float(self._rng_jitter.standard_normal()) if jitter > 0 else t
+        q, T, p, o, gap, cos_inc, albedo = self.true_state(t_sample)
+        relative = self.response(gap, cos_inc, albedo)
+        if self._crosstalk is not None:
+            relative = self._crosstalk @ relative
+        counts = self.electronics.sample(relative, t_sample)
         readings = np.zeros(self._n_channels)
         readings[self._channels] = counts
         known_q = self.motion.known_cable_lengths(q, self._rng_encoder)
