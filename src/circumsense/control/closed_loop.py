@@ -1,0 +1,184 @@
+"""The closed loop on the simulator: sim → pipeline → map → controller → cables (and insertion) → sim.
+
+Per frame ``k`` at ``t_k``: the simulated robot holds the cables (and
+insertion) commanded at step ``k − 1`` (one frame of actuation delay); the
+pipeline turns the frame into a map update; the controller reads the map and
+the frame's *known* cable lengths and commands step ``k``. Ground truth per
+frame: the true clearance of the body tube to the tissue (signed distance of
+dense backbone samples minus the body radius), from which contacts (≤ 0) and
+time in intrusion (≤ ``zones.intrusion_mm``) follow.
+
+Tracking error: distance between the actual tip and the tip of the commanded
+motion (target bends, insertion ``rate · t``), patient frame, RMS over the run.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from circumsense.calibration import Calibration, fit_calibration
+from circumsense.config import Config
+from circumsense.control.avoidance import AvoidanceController, AvoidanceParams, ControlStep, MotionCommand
+from circumsense.control.body import BodyModel, arcs_from_bend_vectors
+from circumsense.kinematics import Robot
+from circumsense.messages import FloatArray, MapUpdate
+from circumsense.pipeline import Pipeline
+from circumsense.sim.avoidance_scenarios import AvoidanceScenario
+from circumsense.sim.motion import Motion
+from circumsense.sim.source import SimSource
+from circumsense.sim.world import World
+
+
+class HeldTrajectory:
+    """An :class:`~circumsense.sim.motion.ArcTrajectory` that holds whatever arcs were last commanded."""
+
+    def __init__(self, arcs: FloatArray) -> None:
+        self.current = np.asarray(arcs, dtype=float)
+
+    def arcs(self, t_s: float) -> FloatArray:
+        return self.current
+
+
+@dataclass
+class RunResult:
+    """Figures of one closed-loop run.
+
+    Attributes
+    ----------
+    contact : bool
+        Some frame had a true body clearance <= 0.
+    intrusion_time_s : float
+        Time with true clearance <= ``zones.intrusion_mm``, s.
+    warning_time_s : float
+        Time with true clearance <= ``zones.warning_mm``, s.
+    min_clearance_mm : float
+        Smallest true body clearance, mm.
+    tracking_rmse_mm : float
+        RMS distance of the tip from the commanded tip, mm.
+    compute_ms : ndarray, shape (n_frames,)
+        Controller time per frame, ms.
+    pipeline_ms : ndarray, shape (n_frames,)
+        Pipeline time per frame, ms.
+    trace : dict
+        Per-frame ``t_s``, ``clearance_mm``, ``map_clearance_mm``, ``insertion_mm`` (lists).
+    """
+
+    contact: bool
+    intrusion_time_s: float
+    warning_time_s: float
+    min_clearance_mm: float
+    tracking_rmse_mm: float
+    compute_ms: FloatArray
+    pipeline_ms: FloatArray
+    trace: dict[str, list[float]] = field(default_factory=dict)
+
+
+def calibrate_source(source: SimSource, config: Config) -> Calibration:
+    """Calibrate the source's units on its simulated displacement stage (60 points each, logistic4)."""
+    pts = source.stage_points()
+    return fit_calibration(pts.distance_mm, pts.readings_counts, config.unit_names(), model="logistic4",
+                           source=f"simulated displacement stage, seed {source.seed}")
+
+
+def _tip_patient_mm(body: BodyModel, u: FloatArray, insertion_mm: float) -> FloatArray:
+    p = body.tip_mm(u).copy()
+    p[2] += insertion_mm
+    return p
+
+
+def run_closed_loop(config: Config, scenario: AvoidanceScenario, *, avoidance: bool, seed: int,
+                    params: AvoidanceParams | None = None, calibration: Calibration | None = None,
+                    on_update: Callable[[MapUpdate, ControlStep], None] | None = None,
+                    keep_trace: bool = False) -> RunResult:
+    """Run one scenario in closed loop.
+
+    Parameters
+    ----------
+    config : Config
+        Robot and rings (e.g. :func:`circumsense.sim.avoidance_scenarios.multi_ring_config`).
+    scenario : AvoidanceScenario
+        Fresh from :func:`~circumsense.sim.avoidance_scenarios.make_scenario` (its scene's insertion is driven here).
+    avoidance : bool
+        Controller on (map constraints) or off (command within the actuation limits only).
+    seed : int
+        Seeds the sensors' gains and noise.
+    params : AvoidanceParams, optional
+        ``enabled`` is overridden by ``avoidance``.
+    calibration : Calibration, optional
+        Default: calibrate the simulated units on their stage first.
+    """
+    base = params if params is not None else AvoidanceParams()
+    p = AvoidanceParams(**{**base.__dict__, "enabled": avoidance})
+    robot = Robot(config.segments)
+    body = BodyModel(robot)
+    scene = scenario.scene
+    scene.insertion_mm = 0.0
+    u0 = np.asarray(scenario.bend_target_rad(0.0), dtype=float)
+    trajectory = HeldTrajectory(arcs_from_bend_vectors(u0, body.lengths_mm))
+    source = SimSource(config, World((scene,)), Motion(robot, trajectory), seed, mocap=None)
+    calib = calibration if calibration is not None else calibrate_source(source, config)
+    pipe = Pipeline(config, calib)
+    ctrl = AvoidanceController(config, p)
+    dt = 1.0 / config.rate_hz
+    n = round(scenario.duration_s * config.rate_hz)
+    z = config.zones
+    clear = np.empty(n)
+    comp = np.empty(n)
+    pipe_ms = np.empty(n)
+    track_sq = 0.0
+    trace: dict[str, list[float]] = {"t_s": [], "clearance_mm": [], "map_clearance_mm": [], "insertion_mm": []}
+    for k in range(n):
+        frame, truth = source.next_frame()
+        t = frame.t_s
+        update = pipe.step(frame)
+        bone = robot.backbone_points(truth.cable_lengths_mm, n_per_segment=15)
+        clear[k] = float(np.min(scene.sdf_base(t, bone))) - ctrl.radius_mm
+        u_true = body.bend_vectors(truth.cable_lengths_mm)
+        tip = _tip_patient_mm(body, u_true, scene.insertion_mm)
+        tip_cmd = _tip_patient_mm(body, np.asarray(scenario.bend_target_rad(t), dtype=float),
+                                  scenario.insertion_rate_mm_s * t)
+        track_sq += float(np.sum((tip - tip_cmd) ** 2))
+        cmd = MotionCommand(np.asarray(scenario.bend_target_rad(t + dt), dtype=float), scenario.insertion_rate_mm_s)
+        step = ctrl.step(t, dt, frame.cable_lengths_mm, scene.insertion_mm, cmd, pipe.map)
+        comp[k] = 1e3 * step.compute_s
+        pipe_ms[k] = 1e3 * update.compute_s
+        if keep_trace:
+            trace["t_s"].append(t)
+            trace["clearance_mm"].append(float(clear[k]))
+            trace["map_clearance_mm"].append(step.map_clearance_mm)
+            trace["insertion_mm"].append(scene.insertion_mm)
+        if on_update is not None:
+            on_update(update, step)
+        trajectory.current = step.arcs
+        scene.insertion_mm = step.insertion_mm
+    return RunResult(contact=bool((clear <= 0.0).any()),
+                     intrusion_time_s=float((clear <= z.intrusion_mm).sum() * dt),
+                     warning_time_s=float((clear <= z.warning_mm).sum() * dt),
+                     min_clearance_mm=float(clear.min()) if n else math.nan,
+                     tracking_rmse_mm=math.sqrt(track_sq / n) if n else math.nan,
+                     compute_ms=comp, pipeline_ms=pipe_ms, trace=trace if keep_trace else {})
+
+
+def summarise(results: list[RunResult]) -> dict[str, Any]:
+    """Counts and distributions over runs (the figures of the avoidance experiment)."""
+    if not results:
+        return {"runs": 0}
+    comp = np.concatenate([r.compute_ms for r in results])
+    return {
+        "runs": len(results),
+        "contacts": int(sum(r.contact for r in results)),
+        "intrusion_time_s": float(np.sum([r.intrusion_time_s for r in results])),
+        "runs_with_intrusion": int(sum(r.intrusion_time_s > 0 for r in results)),
+        "warning_time_s": float(np.sum([r.warning_time_s for r in results])),
+        "min_clearance_mm": float(np.min([r.min_clearance_mm for r in results])),
+        "median_min_clearance_mm": float(np.median([r.min_clearance_mm for r in results])),
+        "tracking_rmse_mm": float(np.sqrt(np.mean([r.tracking_rmse_mm ** 2 for r in results]))),
+        "compute_ms_p50": float(np.percentile(comp, 50)),
+        "compute_ms_p99": float(np.percentile(comp, 99)),
+        "compute_ms_max": float(comp.max()),
+    }
