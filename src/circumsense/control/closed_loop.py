@@ -94,7 +94,7 @@ def _tip_patient_mm(body: BodyModel, u: FloatArray, insertion_mm: float) -> Floa
 def run_closed_loop(config: Config, scenario: AvoidanceScenario, *, avoidance: bool, seed: int,
                     params: AvoidanceParams | None = None, calibration: Calibration | None = None,
                     on_update: Callable[[MapUpdate, ControlStep], None] | None = None,
-                    keep_trace: bool = False) -> RunResult:
+                    keep_trace: bool = False, simulate_sensing: bool = True) -> RunResult:
     """Run one scenario in closed loop.
 
     Parameters
@@ -111,6 +111,9 @@ def run_closed_loop(config: Config, scenario: AvoidanceScenario, *, avoidance: b
         ``enabled`` is overridden by ``avoidance``.
     calibration : Calibration, optional
         Default: calibrate the simulated units on their stage first.
+    simulate_sensing : bool
+        With avoidance off, False skips the sensors and the pipeline (the controller does not read
+        them, so the motion and every truth figure are the same; only ``pipeline_ms`` is then 0).
     """
     base = params if params is not None else AvoidanceParams()
     p = AvoidanceParams(**{**base.__dict__, "enabled": avoidance})
@@ -120,9 +123,11 @@ def run_closed_loop(config: Config, scenario: AvoidanceScenario, *, avoidance: b
     scene.insertion_mm = 0.0
     u0 = np.asarray(scenario.bend_target_rad(0.0), dtype=float)
     trajectory = HeldTrajectory(arcs_from_bend_vectors(u0, body.lengths_mm))
+    sensing = avoidance or simulate_sensing
     source = SimSource(config, World((scene,)), Motion(robot, trajectory), seed, mocap=None)
-    calib = calibration if calibration is not None else calibrate_source(source, config)
-    pipe = Pipeline(config, calib)
+    pipe = None
+    if sensing:
+        pipe = Pipeline(config, calibration if calibration is not None else calibrate_source(source, config))
     ctrl = AvoidanceController(config, p)
     dt = 1.0 / config.rate_hz
     n = round(scenario.duration_s * config.rate_hz)
@@ -133,26 +138,31 @@ def run_closed_loop(config: Config, scenario: AvoidanceScenario, *, avoidance: b
     track_sq = 0.0
     trace: dict[str, list[float]] = {"t_s": [], "clearance_mm": [], "map_clearance_mm": [], "insertion_mm": []}
     for k in range(n):
-        frame, truth = source.next_frame()
-        t = frame.t_s
-        update = pipe.step(frame)
-        bone = robot.backbone_points(truth.cable_lengths_mm, n_per_segment=15)
+        if pipe is not None:
+            frame, truth = source.next_frame()
+            t, q_true, q_known = frame.t_s, truth.cable_lengths_mm, frame.cable_lengths_mm
+            update: MapUpdate | None = pipe.step(frame)
+        else:
+            t = source.time_of(k)
+            q_true = q_known = robot.cable_lengths_from_arcs(trajectory.current)
+            update = None
+        bone = robot.backbone_points(q_true, n_per_segment=15)
         clear[k] = float(np.min(scene.sdf_base(t, bone))) - ctrl.radius_mm
-        u_true = body.bend_vectors(truth.cable_lengths_mm)
+        u_true = body.bend_vectors(q_true)
         tip = _tip_patient_mm(body, u_true, scene.insertion_mm)
         tip_cmd = _tip_patient_mm(body, np.asarray(scenario.bend_target_rad(t), dtype=float),
                                   scenario.insertion_rate_mm_s * t)
         track_sq += float(np.sum((tip - tip_cmd) ** 2))
         cmd = MotionCommand(np.asarray(scenario.bend_target_rad(t + dt), dtype=float), scenario.insertion_rate_mm_s)
-        step = ctrl.step(t, dt, frame.cable_lengths_mm, scene.insertion_mm, cmd, pipe.map)
+        step = ctrl.step(t, dt, q_known, scene.insertion_mm, cmd, None if pipe is None else pipe.map)
         comp[k] = 1e3 * step.compute_s
-        pipe_ms[k] = 1e3 * update.compute_s
+        pipe_ms[k] = 0.0 if update is None else 1e3 * update.compute_s
         if keep_trace:
             trace["t_s"].append(t)
             trace["clearance_mm"].append(float(clear[k]))
             trace["map_clearance_mm"].append(step.map_clearance_mm)
             trace["insertion_mm"].append(scene.insertion_mm)
-        if on_update is not None:
+        if on_update is not None and update is not None:
             on_update(update, step)
         trajectory.current = step.arcs
         scene.insertion_mm = step.insertion_mm
