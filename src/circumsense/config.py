@@ -67,6 +67,7 @@ class FilterConfig:
     iqr_window: int = 20
     iqr_k: float = 1.5
     iqr_floor_counts: float = 2.0
+    fast_window: int = 5  #: samples of the running median feeding the fast zone path (docs/latency.md)
 
 
 @dataclass(frozen=True)
@@ -80,6 +81,25 @@ class ZoneConfig:
     warning_mm: float = 2.0
     stale_s: float = 0.05
     max_age_s: float = 2.0
+    hysteresis_mm: float = 0.1  #: a zone is left only once the gap exceeds its threshold by this much
+    release_samples: int = 3  #: ... for this many consecutive samples (minimum dwell on the way out)
+
+
+@dataclass(frozen=True)
+class HealthConfig:
+    """Sensor and link health checks (docs/latency.md); any failed check makes a unit ``UNKNOWN``."""
+
+    enabled: bool = True
+    rail_low_counts: float = 0.0  #: a reading <= this is at the low rail (disconnected input, dead unit)
+    rail_high_counts: float = 1023.0  #: a reading >= this is at the high rail (saturated ADC)
+    rail_samples: int = 3  #: consecutive samples at a rail before the unit is flagged
+    stuck_samples: int = 20  #: consecutive bit-identical readings before the unit is flagged stuck
+    band_margin_frac: float = 0.25  #: beyond the calibrated peak / below the dark level by this share of the band
+    jump_counts: float = 60.0  #: a sample-to-sample change this large ...
+    jump_min_units: int = 3  #: ... on this many units of one ring at once, same sign, is an ambient/supply jump
+    jump_hold_s: float = 1.0  #: longest a jump keeps its units unknown unless readings return to the old level
+    max_frames_lost: int = 0  #: a sequence gap losing more frames than this flags the link
+    link_recover_frames: int = 5  #: consecutive good frames after a link fault before trusting it again
 
 
 @dataclass(frozen=True)
@@ -91,6 +111,7 @@ class Config:
     filter: FilterConfig = field(default_factory=FilterConfig)
     ranging: RangingConfig = field(default_factory=RangingConfig)
     zones: ZoneConfig = field(default_factory=ZoneConfig)
+    health: HealthConfig = field(default_factory=HealthConfig)
     rate_hz: float = 100.0
     source: str = "<defaults>"
 
@@ -203,7 +224,7 @@ def _array_of_tables(file: str, doc: dict[str, Any], key: str) -> list[dict[str,
 
 def config_from_dict(doc: dict[str, Any], file: str = "<dict>", base_dir: Path | None = None) -> Config:
     """Build and validate a :class:`Config` from a parsed TOML document."""
-    known_top = {"sampling", "segments", "rings", "filter", "ranging", "zones"}
+    known_top = {"sampling", "segments", "rings", "filter", "ranging", "zones", "health"}
     for key in doc:
         if key not in known_top:
             raise ConfigError(f"{file}: {key}: unknown section (expected one of {', '.join(sorted(known_top))})")
@@ -281,6 +302,7 @@ def config_from_dict(doc: dict[str, Any], file: str = "<dict>", base_dir: Path |
         iqr_window=fr.integer("iqr_window", fd.iqr_window, minimum=4, maximum=10_000),
         iqr_k=fr.number("iqr_k", fd.iqr_k, minimum=0.0, strict_min=True),
         iqr_floor_counts=fr.number("iqr_floor_counts", fd.iqr_floor_counts, minimum=0.0),
+        fast_window=fr.integer("fast_window", fd.fast_window, minimum=1, maximum=1_000),
     )
     fr.check_unknown()
 
@@ -295,8 +317,11 @@ def config_from_dict(doc: dict[str, Any], file: str = "<dict>", base_dir: Path |
         warning_mm=zr.number("warning_mm", zd.warning_mm, minimum=0.0),
         stale_s=zr.number("stale_s", zd.stale_s, minimum=0.0, strict_min=True),
         max_age_s=zr.number("max_age_s", zd.max_age_s, minimum=0.0, strict_min=True),
+        hysteresis_mm=zr.number("hysteresis_mm", zd.hysteresis_mm, minimum=0.0),
+        release_samples=zr.integer("release_samples", zd.release_samples, minimum=1, maximum=100_000),
     )
     zr.check_unknown()
+    health = _health_from(file, doc)
     if zones.warning_mm <= zones.intrusion_mm:
         raise ConfigError(f"{file}: zones.warning_mm = {zones.warning_mm}: expected a number > "
                           f"zones.intrusion_mm = {zones.intrusion_mm}")
@@ -305,7 +330,35 @@ def config_from_dict(doc: dict[str, Any], file: str = "<dict>", base_dir: Path |
                           f"zones.warning_mm = {zones.warning_mm} (out of range must be beyond warning)")
 
     return Config(segments=tuple(segments), rings=tuple(rings), filter=filt, ranging=ranging,
-                  zones=zones, rate_hz=rate_hz, source=file)
+                  zones=zones, health=health, rate_hz=rate_hz, source=file)
+
+
+def _health_from(file: str, doc: dict[str, Any]) -> HealthConfig:
+    hr = _Reader(file, _table(file, doc, "health"), "health.")
+    hd = HealthConfig()
+    hr.used.add("enabled")
+    enabled = hr.table.get("enabled", hd.enabled)
+    if not isinstance(enabled, bool):
+        raise hr._fail("enabled", enabled, "true or false")
+    health = HealthConfig(
+        enabled=enabled,
+        rail_low_counts=hr.number("rail_low_counts", hd.rail_low_counts),
+        rail_high_counts=hr.number("rail_high_counts", hd.rail_high_counts),
+        rail_samples=hr.integer("rail_samples", hd.rail_samples, minimum=1, maximum=100_000),
+        stuck_samples=hr.integer("stuck_samples", hd.stuck_samples, minimum=2, maximum=100_000),
+        band_margin_frac=hr.number("band_margin_frac", hd.band_margin_frac, minimum=0.0),
+        jump_counts=hr.number("jump_counts", hd.jump_counts, minimum=0.0, strict_min=True),
+        jump_min_units=hr.integer("jump_min_units", hd.jump_min_units, minimum=2),
+        jump_hold_s=hr.number("jump_hold_s", hd.jump_hold_s, minimum=0.0),
+        max_frames_lost=hr.integer("max_frames_lost", hd.max_frames_lost, minimum=0),
+        link_recover_frames=hr.integer("link_recover_frames", hd.link_recover_frames, minimum=1,
+                                       maximum=100_000),
+    )
+    hr.check_unknown()
+    if health.rail_high_counts <= health.rail_low_counts:
+        raise ConfigError(f"{file}: health.rail_high_counts = {health.rail_high_counts}: expected a number > "
+                          f"health.rail_low_counts = {health.rail_low_counts}")
+    return health
 
 
 def default_config_text() -> str:

@@ -8,6 +8,12 @@
 The pipeline never knows which source it has (serial, replay, simulator); given
 the same frames it produces bit-identical updates. Each update carries the host
 time this frame cost (``MapUpdate.compute_s``).
+
+Beside the smoothed path (Tukey + MA, the reported gap) a *fast path* -- the running
+median of the last ``filter.fast_window`` raw samples, through the same calibration --
+feeds the zone decision (:class:`~circumsense.mapping.decision.ZoneDecider`: immediate
+entry, hysteresis and a dwell on exit), and :class:`~circumsense.health.HealthMonitor`
+turns units failing a sensor or link check ``UNKNOWN`` with the reason (docs/latency.md).
 """
 
 from __future__ import annotations
@@ -20,11 +26,17 @@ from circumsense.calibration import Calibration
 from circumsense.config import Config
 from circumsense.errors import CalibrationError
 from circumsense.filtering import StreamingFilter
+from circumsense.filtering.fast import median_init, median_push, median_reset_channels
+from circumsense.filtering.ring import any_true, split_valid
+from circumsense.health import HealthMonitor, LinkStatus
 from circumsense.kinematics import Robot
 from circumsense.mapping import ObstacleMap
-from circumsense.messages import MapUpdate, Ranges, RawFrame
+from circumsense.mapping.decision import REASON_BAND, REASON_INVALID, ZoneDecider
+from circumsense.messages import MapUpdate, Ranges, RangeStatus, RawFrame
 from circumsense.ranging import Ranger
 from circumsense.sensing import SensorLayout
+
+_INVALID, _OUT_OF_RANGE, _UNKNOWN = int(RangeStatus.INVALID), int(RangeStatus.OUT_OF_RANGE), 0
 
 
 def match_calibration(config: Config, calibration: Calibration) -> Calibration:
@@ -83,7 +95,20 @@ class Pipeline:
         self.filter = StreamingFilter(config.n_units, config.filter)
         self.ranger = Ranger(self.calibration, config.ranging.max_distance_mm)
         self.map = ObstacleMap(config, self.ranger.gap_far_mm)
+        self.fast = median_init(config.n_units, config.filter.fast_window)
+        self.health = HealthMonitor(config, self.calibration)
+        self.decider = ZoneDecider(config.zones, self.calibration)
+        self._unhealthy_before = np.zeros(config.n_units, dtype=bool)
+        self._nan_gaps = np.full(config.n_units, np.nan)
+        self._recovering = (f"recovering: waiting for {config.zones.release_samples} consistent samples")
         self.last_ranges: Ranges | None = None
+        self.last_fast_counts = np.full(config.n_units, np.nan)  #: the fast path's running median, counts
+
+    def set_link_health(self, link: LinkStatus | None) -> None:
+        """Report the link's state (e.g. ``SerialSource.health()``): new CRC errors or a closed port
+        make every unit ``UNKNOWN`` from the next frame until the link has delivered
+        ``health.link_recover_frames`` good frames in a row. Frame gaps are seen from ``RawFrame.seq``."""
+        self.health.set_link_health(link)
 
     def _unit_readings(self, frame: RawFrame) -> np.ndarray:
         r = frame.readings_counts
@@ -98,7 +123,11 @@ class Pipeline:
     def step(self, frame: RawFrame) -> MapUpdate:
         """Process one frame (Algorithm 1, lines 1-13) and return the map update."""
         t0 = time.perf_counter()
-        filtered = self.filter.step(self._unit_readings(frame))
+        raw = self._unit_readings(frame)
+        filtered = self.filter.step(raw)
+        valid = split_valid(raw)
+        fast = median_push(self.fast, raw, valid)
+        unhealthy = self.health.check(frame.t_s, frame.seq, raw, fast)
         q = frame.cable_lengths_mm
         if q.shape == (self.n_cables,) and np.isfinite(q).all():
             T_world_disk = self.robot.T_world_disk(q, self.ring_disks)
@@ -109,9 +138,50 @@ class Pipeline:
             T_world_disk = self._nan_poses
             p_world_sensor = o_world_sensor = self._nan_rays
         ranges = self.ranger.range(frame.t_s, filtered)
+        any_unhealthy = any_true(unhealthy)
+        if any_unhealthy:  # an unhealthy unit's reading is no evidence: no gap, no obstacle point
+            ranges = Ranges(t_s=ranges.t_s, filtered_counts=ranges.filtered_counts,
+                            gap_mm=np.where(unhealthy, np.nan, ranges.gap_mm),
+                            status=np.where(unhealthy, _INVALID, ranges.status).astype(np.int8))
         self.last_ranges = ranges
-        return self.map.update(frame.t_s, frame.seq, ranges, p_world_sensor, o_world_sensor, T_world_disk,
-                               compute_t0=t0)
+        self.last_fast_counts = fast
+        m = self.map.update(frame.t_s, frame.seq, ranges, p_world_sensor, o_world_sensor, T_world_disk)
+        unknown = m.zones == _UNKNOWN
+        if any_unhealthy:
+            unknown |= unhealthy
+        zones = self.decider.decide(filtered, fast, unknown, unhealthy if any_unhealthy else None)
+        recovered = self._unhealthy_before & ~unhealthy
+        if any_true(recovered):  # the fault's samples must not vote on the unit's new readings
+            self.filter.reset_channels(recovered)
+            median_reset_channels(self.fast, recovered)
+        self._unhealthy_before = unhealthy
+        update = MapUpdate(
+            t_s=m.t_s, seq=m.seq, zones=zones, gap_mm=m.gap_mm, status=m.status, filtered_counts=m.filtered_counts,
+            p_world_sensor_mm=m.p_world_sensor_mm, o_world_sensor=m.o_world_sensor,
+            p_world_obstacle_mm=m.p_world_obstacle_mm, T_world_disk=m.T_world_disk,
+            reasons=self._reasons(zones, ranges.status, unhealthy, any_unhealthy),
+            compute_s=time.perf_counter() - t0)
+        self.map.last = update
+        return update
+
+    def _reasons(self, zones: np.ndarray, status: np.ndarray, unhealthy: np.ndarray,
+                 any_unhealthy: bool) -> tuple[str, ...]:
+        if 0 not in zones.tolist():
+            return ()
+        health = self.health.reasons() if any_unhealthy else None
+        out = []
+        for u, (z, s) in enumerate(zip(zones.tolist(), status.tolist(), strict=True)):
+            if z != _UNKNOWN:
+                out.append("")
+            elif health is not None and unhealthy[u]:
+                out.append(health[u])
+            elif s == _INVALID:
+                out.append(REASON_INVALID)
+            elif s == _OUT_OF_RANGE and not self.map.oor_is_safe[u]:
+                out.append(REASON_BAND)
+            else:
+                out.append(self._recovering)
+        return tuple(out)
 
     def poll(self, t_now_s: float) -> MapUpdate | None:
         """The map as of ``t_now_s`` when no frame has come: stale units turn ``UNKNOWN``."""

@@ -48,3 +48,38 @@ def split_valid(x: FloatArray) -> BoolArray | None:
     """``None`` if every sample of ``x`` (shape (n,)) is finite, else the finite mask (n,)."""
     valid = np.isfinite(x)
     return None if valid.all() else valid
+
+
+#: Up to this many elements, a per-frame reduction is cheaper through a Python list than through
+#: a numpy reduction (~0.2-0.5 µs vs ~2 µs for 4 elements: numpy's per-call overhead dominates).
+SMALL = 64
+
+
+def any_true(mask: BoolArray) -> bool:
+    """``mask.any()`` for a 1-D bool array, fast for the few units of one frame."""
+    if mask.shape[0] <= SMALL:
+        return True in mask.tolist()
+    return bool(mask.any())
+
+
+def all_true(mask: BoolArray) -> bool:
+    """``mask.all()`` for a 1-D bool array, fast for the few units of one frame."""
+    if mask.shape[0] <= SMALL:
+        return False not in mask.tolist()
+    return bool(mask.all())
+
+
+def finite_max(x: FloatArray) -> float:
+    """Largest finite-or-inf value of a 1-D array, NaN ignored (-inf if none), fast for a few units."""
+    if x.shape[0] <= SMALL:
+        vals = [v for v in x.tolist() if v == v]
+        return max(vals) if vals else -float("inf")
+    return float(np.fmax.reduce(x, initial=-np.inf))
+
+
+def finite_min(x: FloatArray) -> float:
+    """Smallest value of a 1-D array, NaN ignored (inf if none), fast for a few units."""
+    if x.shape[0] <= SMALL:
+        vals = [v for v in x.tolist() if v == v]
+        return min(vals) if vals else float("inf")
+    return float(np.fmin.reduce(x, initial=np.inf))

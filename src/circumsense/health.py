@@ -1,0 +1,262 @@
+"""Sensor and link health: which units can be believed right now (SPEC §8, docs/latency.md).
+
+A unit that fails any check is *unhealthy*: the pipeline reports its zone ``UNKNOWN`` with the
+reason, never ``SAFE``. Checks run on every frame, vectorised over units, from the frame's time
+stamp and sequence number only (no wall clock), so a replay reproduces them bit for bit.
+
+Per unit (``h`` = :class:`~circumsense.config.HealthConfig`):
+
+- **rail**: the raw reading at or beyond ``h.rail_low_counts`` / ``h.rail_high_counts`` for
+  ``h.rail_samples`` consecutive samples (a dead unit or broken wire reads 0; a saturated ADC
+  1023; one clipped spike is a single sample);
+- **stuck**: ``h.stuck_samples`` bit-identical raw readings in a row. With ~1 count of white noise
+  a healthy unit repeats a value n times with probability ≈ (2π σ²)^(-(n-1)/2) / √n, 3e-9 per
+  sample for n = 20 at σ² = 1.07 counts²: stuck detection is a trade between false flags and
+  delay, and 20 samples is 200 ms at 100 Hz (20 ms at 1 kHz). Only a unit whose reading has
+  changed at least once is checked (a *freeze* of a live unit): a noise-free synthetic input is
+  constant from the start, and so is a unit stuck since power-on, which this check cannot tell apart;
+- **band**: the running median (fast path) beyond the calibrated peak, or below the dark level,
+  by more than ``h.band_margin_frac`` of the calibrated band -- more (or less) light than any
+  surface the unit was calibrated on can give;
+- **jump**: at least ``h.jump_min_units`` units of one ring stepping by ``h.jump_counts`` or more
+  in the same direction between two consecutive samples: ambient light or a supply glitch, which
+  an obstacle cannot do to units looking 60° apart. The jumped units stay unhealthy until their
+  running median (given ``fast_window + 1`` frames to settle) is back within ``h.jump_counts / 2``
+  of the raw reading before the jump, at most ``h.jump_hold_s``;
+- **missing**: a NaN reading (reported by the map as an invalid reading; no check needed here).
+
+Per link (all units):
+
+- a sequence-number gap losing more than ``h.max_frames_lost`` frames, a sequence number going
+  backwards, or (through :meth:`HealthMonitor.set_link_health`) a rise of the link's CRC-error
+  count or a disconnected port: unhealthy until ``h.link_recover_frames`` consecutive good frames;
+- no frame at all: the map's ``stale_s`` makes every unit ``UNKNOWN`` (``Pipeline.poll``).
+
+Recovery is automatic; every onset and recovery is logged on the ``circumsense.health`` logger.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from typing import Protocol
+
+import numpy as np
+
+from circumsense.calibration import Calibration
+from circumsense.config import Config
+from circumsense.filtering.ring import any_true, finite_max, finite_min
+from circumsense.messages import FloatArray
+
+log = logging.getLogger("circumsense.health")
+
+BoolArray = np.ndarray
+
+
+class LinkStatus(Protocol):
+    """What the health monitor reads from a link report (``circumsense.io.serial_source.LinkHealth``)."""
+
+    @property
+    def crc_errors(self) -> int: ...
+
+    @property
+    def connected(self) -> bool: ...
+
+
+class HealthMonitor:
+    """Streaming health checks for every unit of a configuration.
+
+    Parameters
+    ----------
+    config : Config
+        ``config.health`` thresholds, ring membership of each unit.
+    calibration : Calibration
+        The units' calibrations, in unit order (for the band check).
+    """
+
+    def __init__(self, config: Config, calibration: Calibration) -> None:
+        h = config.health
+        self.h = h
+        self.enabled = h.enabled
+        n = config.n_units
+        self.n_units = n
+        a = calibration.arrays()
+        rising_is_near = np.asarray(a.k_per_mm) < 0
+        self._sign = np.where(rising_is_near, 1.0, -1.0)
+        v_near = np.where(rising_is_near, a.v_high, a.v_low)
+        margin = h.band_margin_frac * np.abs(np.asarray(a.v_high) - np.asarray(a.v_low))
+        peak_limit = v_near * self._sign + margin  # signed reading above this: brighter than any surface
+        dark_limit = np.asarray(a.epsilon) * self._sign - margin  # signed reading below: darker than dark
+        # The same test on the unsigned reading: outside [band_lo, band_hi].
+        band_hi = np.where(self._sign > 0, peak_limit, -dark_limit)
+        band_lo = np.where(self._sign > 0, dark_limit, -peak_limit)
+        self._band_mid, self._band_half = 0.5 * (band_hi + band_lo), 0.5 * (band_hi - band_lo)
+        ring_of_unit = np.repeat(np.arange(len(config.rings)), [r.n_units for r in config.rings])
+        self._ring_masks = [ring_of_unit == r for r in range(len(config.rings))]
+        self._ring_min = [min(h.jump_min_units, r.n_units) if r.n_units >= 2 else 0 for r in config.rings]
+        self._prev_raw = np.full(n, np.nan)
+        self._rail_run = np.zeros(n, dtype=np.int64)
+        # Frame number of each unit's last change; "never" is far in the future, so a unit whose
+        # reading has never changed is never called stuck.
+        self._last_change = np.full(n, 2**62, dtype=np.int64)
+        self._frame = 0
+        self._rail_any = self._jump_any = self._any_bad = False
+        self._none = np.zeros(n, dtype=bool)
+        self._jump_active = np.zeros(n, dtype=bool)
+        self._jump_base = np.full(n, np.nan)
+        self._jump_t = np.full(n, -math.inf)
+        self._jump_frames = np.zeros(n, dtype=np.int64)
+        self._median_frames = config.filter.fast_window + 1
+        self._last_seq: int | None = None
+        self._link_reason = ""
+        self._link_good_run = 0
+        self._crc_seen: int | None = None
+        self._link_pending = ""
+        self._reasons: list[str] = [""] * n
+        self.unhealthy: BoolArray = np.zeros(n, dtype=bool)
+
+    # --- link ---------------------------------------------------------------------------------------
+    def set_link_health(self, link: LinkStatus | None) -> None:
+        """Take the link's latest report; a new CRC error or a closed port flags the link at the next frame."""
+        if link is None:
+            return
+        crc = int(link.crc_errors)
+        if self._crc_seen is not None and crc > self._crc_seen:
+            self._link_pending = f"link: {crc - self._crc_seen} corrupt frame(s) (CRC errors)"
+        self._crc_seen = crc
+        if not link.connected:
+            self._link_pending = "link: port disconnected"
+
+    def _link_step(self, seq: int) -> str:
+        reason = self._link_pending
+        self._link_pending = ""
+        last = self._last_seq
+        if last is not None:
+            lost = seq - last - 1
+            if lost < 0:
+                reason = reason or f"link: sequence number went back from {last} to {seq}"
+            elif lost > self.h.max_frames_lost:
+                reason = reason or f"link: {lost} frame(s) lost before seq {seq}"
+        self._last_seq = seq
+        if reason:
+            if not self._link_reason:
+                log.warning("%s: all units unknown until %d good frames", reason, self.h.link_recover_frames)
+            self._link_reason = reason
+            self._link_good_run = 0
+        elif self._link_reason:
+            self._link_good_run += 1
+            if self._link_good_run >= self.h.link_recover_frames:
+                log.info("link recovered after %d good frames (was: %s)", self._link_good_run, self._link_reason)
+                self._link_reason = ""
+        return self._link_reason
+
+    # --- per frame ----------------------------------------------------------------------------------
+    def check(self, t_s: float, seq: int, raw_counts: FloatArray, fast_counts: FloatArray) -> BoolArray:
+        """Run every check on one frame.
+
+        Parameters
+        ----------
+        t_s : float
+            Frame time, s.
+        seq : int
+            Frame sequence number (unwrapped).
+        raw_counts : ndarray, shape (n_units,)
+            The units' raw readings, counts (NaN = missing).
+        fast_counts : ndarray, shape (n_units,)
+            The running median of the fast path, counts (NaN during warm-up or when missing).
+
+        Returns
+        -------
+        ndarray of bool, shape (n_units,)
+            Unhealthy units (also in :attr:`unhealthy`; why in :meth:`reasons`).
+        """
+        if not self.enabled:
+            return self.unhealthy
+        h = self.h
+        link_reason = self._link_step(seq)
+        self._frame += 1
+        frame = self._frame
+        prev = self._prev_raw
+        # Each check first asks "anything at all?" with one reduction: at a few units numpy's
+        # per-call overhead, not the arithmetic, is the cost, and the answer is almost always no.
+        abs_step = np.abs(raw_counts - prev)  # NaN where either sample is missing
+        np.copyto(self._last_change, frame, where=abs_step > 0.0)  # NaN compares False
+        stuck_any = frame - min(self._last_change.tolist()) >= h.stuck_samples - 1
+        lo, hi = finite_min(raw_counts), finite_max(raw_counts)
+        if lo <= h.rail_low_counts or hi >= h.rail_high_counts or self._rail_any:
+            at_rail = (raw_counts <= h.rail_low_counts) | (raw_counts >= h.rail_high_counts)
+            self._rail_run = np.where(at_rail, self._rail_run + 1, 0)
+            self._rail_any = any_true(at_rail)
+        band = (np.abs(fast_counts - self._band_mid) > self._band_half)  # NaN: False
+        band_any = any_true(band)
+        if self._jump_any or finite_max(abs_step) >= h.jump_counts:
+            self._jumps(t_s, raw_counts - prev, fast_counts)
+        np.copyto(prev, raw_counts, where=np.isfinite(raw_counts))
+        if not (stuck_any or self._rail_any or band_any or self._jump_any or link_reason or self._any_bad):
+            self.unhealthy = self._none
+            return self._none  # the common frame
+        rail = self._rail_run >= h.rail_samples
+        stuck = (frame - self._last_change) >= h.stuck_samples - 1
+        bad = rail | stuck | band | self._jump_active
+        if link_reason:
+            bad = np.ones(self.n_units, dtype=bool)
+        self._update_reasons(bad, rail, stuck, band, link_reason, raw_counts, fast_counts, frame)
+        self._any_bad = any_true(bad)
+        self.unhealthy = bad
+        return bad
+
+    def _jumps(self, t_s: float, step: FloatArray, fast: FloatArray) -> None:
+        h = self.h
+        active = self._jump_active
+        if active.any():
+            self._jump_frames[active] += 1
+            # The median needs fast_window + 1 frames to show the new level and to drop a short flash.
+            settled = self._jump_frames > self._median_frames
+            back = settled & (np.abs(fast - self._jump_base) <= 0.5 * h.jump_counts)  # NaN: not back
+            expired = (t_s - self._jump_t) > h.jump_hold_s
+            active &= ~(back | expired)
+            self._jump_any = bool(active.any())
+        up = step >= h.jump_counts
+        down = step <= -h.jump_counts
+        if not (up.any() or down.any()):
+            return
+        for mask, need in zip(self._ring_masks, self._ring_min, strict=True):
+            if need == 0:
+                continue
+            for direction in (up, down):
+                hit = direction & mask
+                if int(hit.sum()) >= need:
+                    new = hit & ~active
+                    self._jump_base = np.where(new, self._prev_raw, self._jump_base)
+                    self._jump_t = np.where(new, t_s, self._jump_t)
+                    self._jump_frames[new] = 0
+                    active |= new
+        self._jump_any = bool(active.any())
+
+    def _update_reasons(self, bad: BoolArray, rail: BoolArray, stuck: BoolArray, band: BoolArray,
+                        link_reason: str, raw: FloatArray, fast: FloatArray, frame: int) -> None:
+        h = self.h
+        for u in range(self.n_units):
+            if not bad[u]:
+                reason = ""
+            elif link_reason:
+                reason = link_reason
+            elif rail[u]:
+                reason = (f"saturated: {h.rail_samples}+ samples at the ADC rail ({raw[u]:.0f} counts)")
+            elif stuck[u]:
+                reason = f"stuck: {frame - self._last_change[u] + 1} identical readings ({raw[u]:.0f} counts)"
+            elif band[u]:
+                reason = f"out of calibrated band: median {fast[u]:.0f} counts beyond the peak or dark level"
+            else:
+                reason = (f"implausible jump: >= {h.jump_counts:.0f} counts on several units at once "
+                          "(ambient light or supply)")
+            old = self._reasons[u]
+            if reason and not old:
+                log.warning("unit %d unknown: %s", u, reason)
+            elif old and not reason:
+                log.info("unit %d recovered (was: %s)", u, old)
+            self._reasons[u] = reason
+
+    def reasons(self) -> list[str]:
+        """Why each unit is unhealthy ("" for a healthy one), after the last :meth:`check`."""
+        return self._reasons
