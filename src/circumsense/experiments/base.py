@@ -66,3 +66,32 @@ class SectionResult:
     results: dict[str, Any]
     report_md: str
     figures: list[Path] = field(default_factory=list)
+
+
+def pyplot() -> Any:
+    """matplotlib's pyplot on the headless Agg backend (imported on first use)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def fmt(x: Any, digits: int = 3) -> str:
+    """A number for a markdown table: ``digits`` significant figures, "—" for None/NaN."""
+    if x is None:
+        return "—"
+    if isinstance(x, float | int):
+        v = float(x)
+        if v != v:
+            return "—"
+        return f"{v:.{digits}g}"
+    return str(x)
+
+
+def md_table(header: list[str], rows: list[list[Any]]) -> str:
+    """A markdown table; cells through :func:`fmt`."""
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(fmt(c) for c in row) + " |" for row in rows]
+    return "\n".join(lines) + "\n"
