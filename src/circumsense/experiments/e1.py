@@ -14,6 +14,7 @@ with the sd across sessions: one session is what the paper had.
 from __future__ import annotations
 
 from dataclasses import replace
+from typing import Any
 
 import numpy as np
 
@@ -41,7 +42,7 @@ def run(ctx: ExperimentContext) -> SectionResult:
     ma = np.array([s.ma_mean for s in clean])
     raw_sp = np.array([s.raw_mean for s in spiky])
     ma_sp = np.array([s.ma_mean for s in spiky])
-    results = {"E1": {
+    results: dict[str, Any] = {"E1": {
         "variance_raw": float(raw.mean()), "variance_filtered": float(ma.mean()),
         "variance_raw_sd_sessions": float(raw.std(ddof=1)), "variance_filtered_sd_sessions": float(ma.std(ddof=1)),
         "ratio": float(raw.mean() / ma.mean()),

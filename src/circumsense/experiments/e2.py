@@ -11,6 +11,8 @@ drawn gains) for the R² distribution; the per-unit table is the first ring's.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from circumsense.calibration import Calibration, fit_calibration, reading_from_gap
@@ -44,7 +46,7 @@ def run(ctx: ExperimentContext) -> SectionResult:
     pts, calib = fits[0]
     r2_first = {u.name: u.r2 for u in calib.units}
     all_r2 = np.array([u.r2 for _, c in fits for u in c.units])
-    results = {"E2": {
+    results: dict[str, Any] = {"E2": {
         "r2_mean": float(np.mean(list(r2_first.values()))),
         "r2_per_unit": r2_first,
         "r2_min": float(min(r2_first.values())),

@@ -9,6 +9,8 @@ variance in its slow, < 5 Hz, component), per unit, averaged over consecutive 2 
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from circumsense.experiments.base import ExperimentContext, SectionResult, md_table, pyplot
@@ -37,7 +39,7 @@ def run(ctx: ExperimentContext) -> SectionResult:
     mean_raw, mean_filt = float(np.nanmean(sqi_raw)), float(np.nanmean(sqi_filt))
     gain = 100.0 * (mean_filt - mean_raw) / mean_raw
     whole_gain = 100.0 * (float(np.nanmean(whole_filt)) / float(np.nanmean(whole_raw)) - 1.0)
-    results = {"E3": {
+    results: dict[str, Any] = {"E3": {
         "sqi_raw": mean_raw, "sqi_filtered": mean_filt, "sqi_gain_percent": gain,
         "sqi_raw_per_unit": dict(zip(names, sqi_raw.tolist(), strict=True)),
         "sqi_filtered_per_unit": dict(zip(names, sqi_filt.tolist(), strict=True)),

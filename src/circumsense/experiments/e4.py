@@ -113,7 +113,7 @@ def run(ctx: ExperimentContext) -> SectionResult:
     n = ev.n_err
     bias = {name: (float(ev.sum_err[i] / n[i]) if n[i] else None) for i, name in enumerate(ev.unit_names)}
     pct = error_percentiles(ev)
-    results = {"E4": {
+    results: dict[str, Any] = {"E4": {
         "rmse_mm": overall, "rmse_mm_per_unit": per, "bias_mm_per_unit": bias,
         "bias_mm": float(ev.sum_err.sum() / n.sum()) if n.sum() else None,
         "error_percentiles_mm": pct, "n_samples": int(n.sum()), "seconds": sr.seconds,

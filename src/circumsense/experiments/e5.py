@@ -13,6 +13,7 @@ which sensor is faster.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -37,7 +38,7 @@ def run(ctx: ExperimentContext) -> SectionResult:
     summary = ev.summary()
     intr = ev.latencies_ms("intrusion")
     warn = ev.latencies_ms("warning")
-    results = {"E5": {
+    results: dict[str, Any] = {"E5": {
         "latency_ms": _stats(intr), "warning_latency_ms": _stats(warn),
         "intrusions": summary["intrusions"], "warnings": summary["warnings"],
         "false_intrusion_onsets": summary["false_intrusion_onsets"],

@@ -87,7 +87,8 @@ def measure(config: Config, calib: Calibration, cond: Condition, gaps_mm: np.nda
             ) -> dict[str, Any]:
     """Run one condition; errors per gap step and overall figures."""
     motion = Motion(Robot(config.segments), StraightTrajectory(tuple(s.length_mm for s in config.segments)))
-    params = replace(ElectronicsParams(), **cond.electronics)
+    overrides: dict[str, Any] = dict(cond.electronics)
+    params = replace(ElectronicsParams(), **overrides)
     world = _world(config, gaps_mm, math.radians(cond.tilt_deg), cond.albedo)
     source = SimSource(config, world, motion, seed, response=RadiometricResponse(wetness=cond.wetness),
                        electronics=params, mocap=None)
@@ -127,7 +128,7 @@ def run(ctx: ExperimentContext) -> SectionResult:
     for i, cond in enumerate(conds):
         rows.append(measure(cfg, calib, cond, gaps, seed))
         ctx.progress("robustness", (i + 1) / (len(conds) + 1))
-    results = {"robustness": {
+    results: dict[str, Any] = {"robustness": {
         "gaps_mm": gaps.tolist(), "conditions": rows,
         "calibration": "simulated stage, normal incidence, albedo 0.35, wet film 0.5, dark, no crosstalk",
         "reference": "true gap along each unit's ray", "hold_s": HOLD_S, "scored_s": SCORE_S,
