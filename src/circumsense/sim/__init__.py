@@ -12,7 +12,7 @@ from circumsense.sim.electronics import Electronics, ElectronicsParams, NoisePro
 from circumsense.sim.lumens import CurvedTube, PeristalticTube, Sphere, Tube
 from circumsense.sim.mocap import MocapParams, MocapRecord, interpolate_mocap
 from circumsense.sim.motion import ArcTrajectory, Motion, SlowBendTrajectory, StraightTrajectory
-from circumsense.sim.optics import ReflectiveResponse, SensorResponse
+from circumsense.sim.optics import RadiometricParams, RadiometricResponse, ReflectiveResponse, SensorResponse
 from circumsense.sim.scenario import Approach, ApproachEvent, ApproachSchedule, demo_scenario
 from circumsense.sim.source import SimSource, Truth
 from circumsense.sim.stage import StagePoints, default_stage_distances, displacement_stage, stability_test
@@ -33,6 +33,8 @@ __all__ = [
     "NoiseProcess",
     "PeristalticTube",
     "Plane",
+    "RadiometricParams",
+    "RadiometricResponse",
     "ReflectiveResponse",
     "SensorResponse",
     "SimSource",

@@ -15,25 +15,25 @@ import numpy as np
 
 from circumsense.config import load_config
 from circumsense.sim.electronics import ElectronicsParams
-from circumsense.sim.optics import ReflectiveResponse
+from circumsense.sim.optics import RadiometricResponse, ReflectiveResponse, SensorResponse
 from circumsense.sim.scenario import demo_scenario
-from circumsense.sim.source import SimSource
+from circumsense.sim.source import DEFAULT_MOCAP, SimSource
 from circumsense.sim.stage import stability_test
 
 
 def e1_figures(params: ElectronicsParams, sessions: int = 10) -> tuple[float, float, float, float]:
     """Mean and sd over sessions of the E1 raw and MA(10) variances, counts²."""
-    res = [stability_test(ReflectiveResponse(), params, np.random.default_rng(s)) for s in range(sessions)]
+    res = [stability_test(RadiometricResponse(), params, np.random.default_rng(s)) for s in range(sessions)]
     raw = np.array([r.raw_mean for r in res])
     ma = np.array([r.ma_mean for r in res])
     return float(raw.mean()), float(raw.std()), float(ma.mean()), float(ma.std())
 
 
-def frame_cost_us(mocap: bool, n_frames: int = 3000) -> tuple[float, float]:
-    """Median and p99 wall time of ``next_frame`` on the demo scenario, µs."""
+def frame_cost_us(mocap: bool, n_frames: int = 3000, response: SensorResponse | None = None) -> tuple[float, float]:
+    """Median and p99 wall time of ``next_frame`` on the demo scenario, µs (default response: radiometric)."""
     cfg = load_config()
     world, motion, _ = demo_scenario(cfg, seed=0)
-    sim = SimSource(cfg, world, motion, seed=0) if mocap else SimSource(cfg, world, motion, 0, mocap=None)
+    sim = SimSource(cfg, world, motion, 0, response=response, mocap=DEFAULT_MOCAP if mocap else None)
     ts = np.empty(n_frames)
     for i in range(n_frames):
         t0 = time.perf_counter()
@@ -48,10 +48,12 @@ def main() -> None:
         raw, raw_sd, ma, ma_sd = e1_figures(params)
         print(f"E1 {label:12s}: raw {raw:.3f} ± {raw_sd:.3f}, MA(10) {ma:.3f} ± {ma_sd:.3f} counts² "
               "(paper 1.38, 0.35)")
-    for mocap in (True, False):
-        med, p99 = frame_cost_us(mocap)
-        print(f"SimSource.next_frame, 4 units, mocap {'on ' if mocap else 'off'}: "
-              f"median {med:.0f} µs, p99 {p99:.0f} µs")
+    RadiometricResponse().tables()  # build (or load) the table outside the timing
+    for label, response in (("radiometric", None), ("closed form", ReflectiveResponse())):
+        for mocap in (True, False):
+            med, p99 = frame_cost_us(mocap, response=response)
+            print(f"SimSource.next_frame, 4 units, {label:11s} optics, mocap {'on ' if mocap else 'off'}: "
+                  f"median {med:.0f} µs, p99 {p99:.0f} µs")
 
 
 if __name__ == "__main__":

@@ -319,30 +319,52 @@ class RadiometricResponse:
 
     def __call__(self, gap_mm: FloatArray, cos_incidence: FloatArray, albedo: FloatArray) -> FloatArray:
         """Relative response, shape (n,); ~0 where ``gap_mm`` is inf."""
-        gaps, tilts, corners = _corner_table(self.params)
+        corners = _fine_table(self.params)
         g = np.minimum(np.maximum(np.asarray(gap_mm, dtype=np.float64), 0.0), 1e3)
-        beta = np.arccos(np.minimum(np.maximum(np.asarray(cos_incidence, dtype=np.float64), 0.0), 1.0))
-        gi = np.minimum(g, gaps[-1])
-        i = np.minimum(np.searchsorted(gaps, gi, side="right") - 1, gaps.size - 2)
-        wi = (gi - gaps[i]) / (gaps[i + 1] - gaps[i])
-        bi = np.minimum(beta, tilts[-1])
-        j = np.minimum(np.searchsorted(tilts, bi, side="right") - 1, tilts.size - 2)
-        wj = (bi - tilts[j]) / (tilts[j + 1] - tilts[j])
-        c = corners[i, j]  # (n, 2, 4): [diffuse, specular] x corners (i,j), (i,j+1), (i+1,j), (i+1,j+1)
+        c = np.minimum(np.maximum(np.asarray(cos_incidence, dtype=np.float64), 0.0), 1.0)
+        fi = np.minimum(g, _FINE_GAP_MAX_MM) * (1.0 / _FINE_GAP_STEP_MM)
+        fj = c * (_FINE_N_COS - 1)
+        i = fi.astype(np.intp)
+        j = fj.astype(np.intp)
+        wi = fi - i
+        wj = fj - j
         w = np.stack([(1 - wi) * (1 - wj), (1 - wi) * wj, wi * (1 - wj), wi * wj], axis=-1)  # (n, 4)
-        both = np.einsum("nkc,nc->nk", c, w)
+        both = np.einsum("nkc,nc->nk", corners[i, j], w)
         a = np.asarray(albedo, dtype=np.float64) * (1.0 / self.params.reference_albedo)
-        far = (gaps[-1] / np.maximum(g, gaps[-1])) ** 2
-        # Past the table's last tilt the response fades linearly to 0 at grazing incidence.
-        graze = np.minimum((math.pi / 2 - beta) / (math.pi / 2 - tilts[-1]), 1.0)
-        return (a * both[:, 0] + self.wetness * both[:, 1]) * (far * graze)
+        far = (_FINE_GAP_MAX_MM / np.maximum(g, _FINE_GAP_MAX_MM)) ** 2
+        return (a * both[:, 0] + self.wetness * both[:, 1]) * far
+
+
+#: Run-time grid: uniform in gap (0-6 mm, 0.01 mm) and in cos(incidence) (0-1, 0.01), resampled
+#: bilinearly from the computed table (in gap and tilt angle) so a lookup is arithmetic, not a search.
+_FINE_GAP_STEP_MM = 0.01
+_FINE_GAP_MAX_MM = 6.0
+_FINE_N_COS = 101
+
+
+def _bilinear(gaps: FloatArray, tilts: FloatArray, table: FloatArray, g: FloatArray, beta: FloatArray
+              ) -> FloatArray:
+    """``table (n_gap, n_tilt)`` at points ``(g, beta)`` (any equal shapes), bilinear, clamped to the grid."""
+    i = np.clip(np.searchsorted(gaps, g, side="right") - 1, 0, gaps.size - 2)
+    wi = np.clip((g - gaps[i]) / (gaps[i + 1] - gaps[i]), 0.0, 1.0)
+    j = np.clip(np.searchsorted(tilts, beta, side="right") - 1, 0, tilts.size - 2)
+    wj = np.clip((beta - tilts[j]) / (tilts[j + 1] - tilts[j]), 0.0, 1.0)
+    return ((1 - wi) * ((1 - wj) * table[i, j] + wj * table[i, j + 1])
+            + wi * ((1 - wj) * table[i + 1, j] + wj * table[i + 1, j + 1]))
 
 
 @lru_cache(maxsize=8)
-def _corner_table(p: RadiometricParams) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """The tables rearranged for one gather per call: ``corners[i, j] (2, 4)`` for cell (i, j)."""
+def _fine_table(p: RadiometricParams) -> FloatArray:
+    """``corners[i, j] (2, 4)``: [diffuse, specular] at the 4 corners of fine cell (gap i, cos j)."""
     gaps, tilts, diff, spec = radiometric_table(p)
-    t = np.stack([diff, spec])  # (2, n_gap, n_tilt)
+    g = np.arange(round(_FINE_GAP_MAX_MM / _FINE_GAP_STEP_MM) + 1) * _FINE_GAP_STEP_MM
+    cos = np.linspace(0.0, 1.0, _FINE_N_COS)
+    beta = np.arccos(cos)
+    gg, bb = np.meshgrid(g, beta, indexing="ij")
+    # Past the table's last tilt the response fades linearly to 0 at grazing incidence.
+    graze = np.minimum((math.pi / 2 - bb) / (math.pi / 2 - tilts[-1]), 1.0)
+    t = np.stack([_bilinear(gaps, tilts, diff, gg, np.minimum(bb, tilts[-1])) * graze,
+                  _bilinear(gaps, tilts, spec, gg, np.minimum(bb, tilts[-1])) * graze])  # (2, n_g, n_c)
     pad = np.pad(t, ((0, 0), (0, 1), (0, 1)), mode="edge")
     corners = np.stack([pad[:, :-1, :-1], pad[:, :-1, 1:], pad[:, 1:, :-1], pad[:, 1:, 1:]], axis=-1)
-    return gaps, tilts, np.ascontiguousarray(corners.transpose(1, 2, 0, 3))
+    return np.ascontiguousarray(corners.transpose(1, 2, 0, 3))
