@@ -115,7 +115,8 @@ def run_demo(config: Config, *, seconds: float = 20.0, fast: bool = False, seed:
              out_dir: Path | str = "demo-out", model: str = "logistic4",
              on_update: Callable[[MapUpdate], None] | None = None, figures: bool = True,
              theta_max_rad: float = 0.5,
-             on_step: Callable[[RawFrame, MapUpdate], None] | None = None) -> DemoResult:
+             on_step: Callable[[RawFrame, MapUpdate], None] | None = None,
+             scenario: str = "approaches", avoidance: bool = True) -> DemoResult:
     """Calibrate, run and evaluate the pipeline on the simulator.
 
     Parameters
@@ -135,9 +136,19 @@ def run_demo(config: Config, *, seconds: float = 20.0, fast: bool = False, seed:
     on_step : callable, optional
         Called with every frame and its map update (the viewer: the frame's cable
         lengths give the backbone).
+    scenario : str
+        ``"approaches"`` (this function's open-loop run); any other name is a closed-loop
+        avoidance scenario run by :func:`circumsense.control.scenario_demo.run_scenario_demo`
+        (as fast as possible, ``avoidance`` on or off).
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    if scenario != "approaches":
+        from circumsense.control.scenario_demo import run_scenario_demo
+
+        summary, files = run_scenario_demo(config, scenario, avoidance=avoidance, seconds=seconds, seed=seed,
+                                           out_dir=out, on_update=on_update, figures=figures)
+        return DemoResult(summary=summary, out_dir=out, files=files)
     world, motion, schedule = demo_scenario(config, seed, theta_max_rad=theta_max_rad)
     source = SimSource(config, world, motion, seed)
     calib = calibrate_on_stage(source, config, model=model, out_dir=out)

@@ -24,6 +24,11 @@ def add_parser(sub: Any) -> None:
     p.add_argument("--model", choices=("logistic3", "logistic4"), default="logistic4",
                    help="calibration model fitted on the stage (default logistic4)")
     p.add_argument("--quiet", action="store_true", help="no live status")
+    p.add_argument("--scenario", default="approaches",
+                   help="'approaches' (default: plates approach the ring), a closed-loop avoidance scenario "
+                   "(lumen, bulge, plate; default robot examples/multi_ring.toml), or 'list'")
+    p.add_argument("--avoidance", choices=("on", "off"), default="on",
+                   help="closed-loop scenarios: avoidance controller on (default) or off")
     add_viewer_options(p)
     p.set_defaults(func=run)
 
@@ -34,8 +39,16 @@ def run(args: argparse.Namespace) -> int:
     from circumsense.errors import ConfigError
     from circumsense.status import TerminalStatus
 
+    if args.scenario == "list":
+        from circumsense.sim.avoidance_scenarios import SCENARIO_HELP
+
+        for name, text in SCENARIO_HELP.items():
+            print(f"{name:12s} {text}")
+        return 0
     if args.seconds <= 0:
         raise ConfigError(f"--seconds = {args.seconds}: expected a duration > 0 s")
+    if args.scenario != "approaches":
+        return _run_closed_loop(args)
     config = load_config(args.config)
     sink = sink_from_args(args, config)
     status = TerminalStatus(config.unit_names(), enabled=not args.quiet)
@@ -60,6 +73,31 @@ def run(args: argparse.Namespace) -> int:
     if lat["n"]:
         print(f"intrusion latency: p50 {lat['p50']:.1f} ms, p95 {lat['p95']:.1f} ms (paper: 185 ± 22 ms)")
     print(f"pipeline compute per frame: p50 {fc['p50']:.3f} ms, p99 {fc['p99']:.3f} ms")
+    print("wrote " + ", ".join(str(p) for p in result.files.values()))
+    sys.stdout.flush()
+    return 0
+
+
+def _run_closed_loop(args: argparse.Namespace) -> int:
+    """``--scenario lumen|bulge|plate``: one closed-loop run (as fast as possible)."""
+    from circumsense.config import load_config
+    from circumsense.demo import run_demo
+    from circumsense.sim.avoidance_scenarios import make_scenario, multi_ring_config
+    from circumsense.status import TerminalStatus
+
+    config = multi_ring_config() if args.config is None else load_config(args.config)
+    make_scenario(args.scenario, config, args.seed)  # an unknown name fails here, listing the known ones
+    status = TerminalStatus(config.unit_names(), enabled=not args.quiet)
+    print(f"circumsense demo --scenario {args.scenario}: {config.source}, {config.n_units} units, "
+          f"{args.seconds:g} s, avoidance {args.avoidance}, seed {args.seed}")
+    result = run_demo(config, seconds=args.seconds, seed=args.seed, out_dir=args.out, on_update=status.update,
+                      scenario=args.scenario, avoidance=args.avoidance == "on")
+    s = result.summary
+    print()
+    print(f"contact: {'YES' if s['contact'] else 'no'}; time in intrusion {s['intrusion_time_s']:.2f} s, "
+          f"in warning {s['warning_time_s']:.2f} s; min true body clearance {s['min_clearance_mm']:.2f} mm")
+    print(f"tip tracking RMSE {s['tracking_rmse_mm']:.2f} mm; controller compute per frame p50 "
+          f"{s['controller_compute_ms']['p50']:.2f} ms, p99 {s['controller_compute_ms']['p99']:.2f} ms")
     print("wrote " + ", ".join(str(p) for p in result.files.values()))
     sys.stdout.flush()
     return 0

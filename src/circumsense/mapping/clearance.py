@@ -34,7 +34,6 @@ from circumsense.mapping.obstacle_map import ObstacleMap
 from circumsense.messages import FloatArray
 
 
-
 def point_chord_distances(points_mm: FloatArray, a_mm: FloatArray, b_mm: FloatArray
                           ) -> tuple[FloatArray, FloatArray]:
     """Distance of every point to every chord ``a_j b_j``.
