@@ -127,6 +127,11 @@ class HealthMonitor:
         if not link.connected:
             self._link_pending = "link: port disconnected"
 
+    @property
+    def link_reason(self) -> str:
+        """Why the link is not trusted now ("" if it is), including a report not yet seen by a frame."""
+        return self._link_pending or self._link_reason
+
     def _link_step(self, seq: int) -> str:
         reason = self._link_pending
         self._link_pending = ""

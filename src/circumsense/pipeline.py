@@ -19,6 +19,7 @@ turns units failing a sensor or link check ``UNKNOWN`` with the reason (docs/lat
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -184,5 +185,13 @@ class Pipeline:
         return tuple(out)
 
     def poll(self, t_now_s: float) -> MapUpdate | None:
-        """The map as of ``t_now_s`` when no frame has come: stale units turn ``UNKNOWN``."""
-        return self.map.at(t_now_s)
+        """The map as of ``t_now_s`` when no frame has come: stale units turn ``UNKNOWN``, and every
+        unit does while the link is reported faulty (:meth:`set_link_health`)."""
+        update = self.map.at(t_now_s)
+        reason = self.health.link_reason if self.health.enabled else ""
+        if update is None or not reason:
+            return update
+        n = update.n_units
+        return replace(update, t_s=t_now_s, zones=np.zeros(n, dtype=np.int8), gap_mm=np.full(n, np.nan),
+                       status=np.full(n, _INVALID, dtype=np.int8), p_world_obstacle_mm=np.full((n, 3), np.nan),
+                       reasons=(reason,) * n, compute_s=0.0)

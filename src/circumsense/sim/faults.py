@@ -1,0 +1,157 @@
+"""Fault injection around the simulated source (issue 5, docs/latency.md).
+
+A :class:`FaultInjector` wraps a stream of ``(RawFrame, Truth)`` pairs (e.g.
+``SimSource.frames``) and applies :class:`Fault` s between their start and end times:
+
+=================  ==========================================================================
+``dead``           the unit reads 0 counts (broken wire, input pulled down)
+``stuck``          the unit repeats the reading it had when the fault began
+``saturation``     the unit reads full scale (``magnitude`` counts, 1023 by default)
+``ambient_flash``  every unit of the frame gains ``magnitude`` counts at once (a lamp), clipped
+``link_stall``     no frame is delivered at all (a stalled USB link)
+``corruption``     each frame is encoded with the wire protocol, one byte of it flipped with
+                   probability ``magnitude``, and decoded again: a corrupt frame fails its CRC
+                   and is never delivered; the decoder's CRC count is reported as link health
+=================  ==========================================================================
+
+Each step yields a :class:`FaultyStep`: the frame delivered (or None), the link report and the
+truth. Randomness only from the seed given.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from circumsense.errors import ConfigError
+from circumsense.io.protocol import FrameDecoder, encode_frame
+from circumsense.messages import RawFrame
+
+FAULT_KINDS = ("dead", "stuck", "saturation", "ambient_flash", "link_stall", "corruption")
+
+
+@dataclass(frozen=True)
+class Fault:
+    """One fault.
+
+    Attributes
+    ----------
+    kind : str
+        One of :data:`FAULT_KINDS`.
+    t_start_s, t_end_s : float
+        Active for frames with ``t_start_s <= t < t_end_s``, s.
+    unit_channels : tuple of int
+        Channels affected by per-unit faults (dead, stuck, saturation); ignored by the others.
+    magnitude : float
+        Saturation level (counts), flash size (counts) or byte-corruption probability per frame.
+    """
+
+    kind: str
+    t_start_s: float
+    t_end_s: float
+    unit_channels: tuple[int, ...] = (0,)
+    magnitude: float = float("nan")
+
+    def __post_init__(self) -> None:
+        if self.kind not in FAULT_KINDS:
+            raise ConfigError(f"Fault.kind = {self.kind!r}: expected one of {', '.join(FAULT_KINDS)}")
+        if not self.t_end_s > self.t_start_s:
+            raise ConfigError(f"Fault.t_end_s = {self.t_end_s}: expected > t_start_s = {self.t_start_s}")
+
+    def active(self, t_s: float) -> bool:
+        return self.t_start_s <= t_s < self.t_end_s
+
+
+@dataclass(frozen=True)
+class SimLinkHealth:
+    """The link report of the simulated link (the fields :class:`~circumsense.health.HealthMonitor` reads)."""
+
+    crc_errors: int
+    connected: bool = True
+
+
+@dataclass(frozen=True)
+class FaultyStep:
+    """One sample period: what the host received, the link report, and the truth."""
+
+    t_s: float
+    frame: RawFrame | None
+    link: SimLinkHealth
+    truth: object
+
+
+_DEFAULT_MAGNITUDE = {"saturation": 1023.0, "ambient_flash": 200.0, "corruption": 1.0}
+
+
+class FaultInjector:
+    """Apply faults to a stream of ``(RawFrame, Truth)``.
+
+    Parameters
+    ----------
+    frames : iterable of (RawFrame, Truth)
+    faults : sequence of Fault
+    seed : int
+        For the corruption's byte choice.
+    full_scale_counts : float
+        ADC full scale (clip of the flash).
+    """
+
+    def __init__(self, frames: Iterable[tuple[RawFrame, object]], faults: Iterable[Fault], seed: int = 0,
+                 full_scale_counts: float = 1023.0) -> None:
+        self.frames = frames
+        self.faults = tuple(faults)
+        self.rng = np.random.default_rng(seed)
+        self.full_scale = float(full_scale_counts)
+        self.decoder = FrameDecoder()
+        self._stuck_value: dict[int, np.ndarray] = {}
+
+    def _magnitude(self, fault: Fault) -> float:
+        return fault.magnitude if np.isfinite(fault.magnitude) else _DEFAULT_MAGNITUDE.get(fault.kind, 0.0)
+
+    def _apply(self, i: int, fault: Fault, frame: RawFrame | None) -> RawFrame | None:
+        if frame is None:
+            return None
+        r = frame.readings_counts
+        ch = list(fault.unit_channels)
+        if fault.kind == "dead":
+            r = r.copy()
+            r[ch] = 0.0
+        elif fault.kind == "stuck":
+            held = self._stuck_value.setdefault(i, r[ch].copy())
+            r = r.copy()
+            r[ch] = held
+        elif fault.kind == "saturation":
+            r = r.copy()
+            r[ch] = self._magnitude(fault)
+        elif fault.kind == "ambient_flash":
+            r = np.minimum(r + self._magnitude(fault), self.full_scale)
+        elif fault.kind == "link_stall":
+            return None
+        elif fault.kind == "corruption":
+            return self._through_wire(replace(frame, readings_counts=r), self._magnitude(fault))
+        return replace(frame, readings_counts=r)
+
+    def _through_wire(self, frame: RawFrame, p_corrupt: float) -> RawFrame | None:
+        data = bytearray(encode_frame(frame.seq & 0xFFFF, (frame.device_t_us or 0) & 0xFFFFFFFF,
+                                      np.rint(frame.readings_counts)))
+        if self.rng.random() < p_corrupt:
+            k = int(self.rng.integers(2, len(data)))  # past the sync bytes: the CRC must catch it
+            data[k] ^= int(self.rng.integers(1, 256))
+        decoded = self.decoder.feed(bytes(data))
+        if not decoded:
+            return None
+        return replace(frame, readings_counts=decoded[-1].readings_counts)
+
+    def __iter__(self) -> Iterator[FaultyStep]:
+        for frame, truth in self.frames:
+            t = frame.t_s
+            out: RawFrame | None = frame
+            for i, fault in enumerate(self.faults):
+                if fault.active(t):
+                    out = self._apply(i, fault, out)
+                else:
+                    self._stuck_value.pop(i, None)
+            yield FaultyStep(t_s=t, frame=out, link=SimLinkHealth(crc_errors=int(self.decoder.crc_errors)),
+                             truth=truth)
