@@ -85,12 +85,6 @@ def calibrate_source(source: SimSource, config: Config) -> Calibration:
                            source=f"simulated displacement stage, seed {source.seed}")
 
 
-def _tip_patient_mm(body: BodyModel, u: FloatArray, insertion_mm: float) -> FloatArray:
-    p = body.tip_mm(u).copy()
-    p[2] += insertion_mm
-    return p
-
-
 def run_closed_loop(config: Config, scenario: AvoidanceScenario, *, avoidance: bool, seed: int,
                     params: AvoidanceParams | None = None, calibration: Calibration | None = None,
                     on_update: Callable[[MapUpdate, ControlStep], None] | None = None,
@@ -136,6 +130,7 @@ def run_closed_loop(config: Config, scenario: AvoidanceScenario, *, avoidance: b
     comp = np.empty(n)
     pipe_ms = np.empty(n)
     track_sq = 0.0
+    cmd_key, cmd_tip = b"", np.zeros(3)
     trace: dict[str, list[float]] = {"t_s": [], "clearance_mm": [], "map_clearance_mm": [], "insertion_mm": []}
     for k in range(n):
         if pipe is not None:
@@ -148,10 +143,12 @@ def run_closed_loop(config: Config, scenario: AvoidanceScenario, *, avoidance: b
             update = None
         bone = robot.backbone_points(q_true, n_per_segment=15)
         clear[k] = float(np.min(scene.sdf_base(t, bone))) - ctrl.radius_mm
-        u_true = body.bend_vectors(q_true)
-        tip = _tip_patient_mm(body, u_true, scene.insertion_mm)
-        tip_cmd = _tip_patient_mm(body, np.asarray(scenario.bend_target_rad(t), dtype=float),
-                                  scenario.insertion_rate_mm_s * t)
+        tip = bone[-1] + np.array([0.0, 0.0, scene.insertion_mm])
+        target = np.asarray(scenario.bend_target_rad(t), dtype=float)
+        key = target.tobytes()
+        if key != cmd_key:
+            cmd_key, cmd_tip = key, body.tip_mm(target)
+        tip_cmd = cmd_tip + np.array([0.0, 0.0, scenario.insertion_rate_mm_s * t])
         track_sq += float(np.sum((tip - tip_cmd) ** 2))
         cmd = MotionCommand(np.asarray(scenario.bend_target_rad(t + dt), dtype=float), scenario.insertion_rate_mm_s)
         step = ctrl.step(t, dt, q_known, scene.insertion_mm, cmd, None if pipe is None else pipe.map)
