@@ -323,7 +323,7 @@ class RadiometricResponse:
         g = np.minimum(np.maximum(np.asarray(gap_mm, dtype=np.float64), 0.0), 1e3)
         c = np.minimum(np.maximum(np.asarray(cos_incidence, dtype=np.float64), 0.0), 1.0)
         fi = np.minimum(g, _FINE_GAP_MAX_MM) * (1.0 / _FINE_GAP_STEP_MM)
-        fj = c * (_FINE_N_COS - 1)
+        fj = np.arccos(c) * (1.0 / _FINE_TILT_STEP_RAD)
         i = fi.astype(np.intp)
         j = fj.astype(np.intp)
         wi = fi - i
@@ -335,11 +335,13 @@ class RadiometricResponse:
         return (a * both[:, 0] + self.wetness * both[:, 1]) * far
 
 
-#: Run-time grid: uniform in gap (0-6 mm, 0.01 mm) and in cos(incidence) (0-1, 0.01), resampled
-#: bilinearly from the computed table (in gap and tilt angle) so a lookup is arithmetic, not a search.
+#: Run-time grid: uniform in gap (0-6 mm, 0.01 mm) and tilt (0-90°, 1°), resampled from the computed
+#: table; its nodes include the table's, so the lookup is the table's bilinear interpolation exactly,
+#: but indexed by arithmetic instead of a search.
 _FINE_GAP_STEP_MM = 0.01
 _FINE_GAP_MAX_MM = 6.0
-_FINE_N_COS = 101
+_FINE_TILT_STEP_RAD = math.radians(1.0)
+_FINE_N_TILT = 91
 
 
 def _bilinear(gaps: FloatArray, tilts: FloatArray, table: FloatArray, g: FloatArray, beta: FloatArray
@@ -355,14 +357,13 @@ def _bilinear(gaps: FloatArray, tilts: FloatArray, table: FloatArray, g: FloatAr
 
 @lru_cache(maxsize=8)
 def _fine_table(p: RadiometricParams) -> FloatArray:
-    """``corners[i, j] (2, 4)``: [diffuse, specular] at the 4 corners of fine cell (gap i, cos j)."""
+    """``corners[i, j] (2, 4)``: [diffuse, specular] at the 4 corners of fine cell (gap i, tilt j)."""
     gaps, tilts, diff, spec = radiometric_table(p)
     g = np.arange(round(_FINE_GAP_MAX_MM / _FINE_GAP_STEP_MM) + 1) * _FINE_GAP_STEP_MM
-    cos = np.linspace(0.0, 1.0, _FINE_N_COS)
-    beta = np.arccos(cos)
+    beta = np.arange(_FINE_N_TILT) * _FINE_TILT_STEP_RAD
     gg, bb = np.meshgrid(g, beta, indexing="ij")
     # Past the table's last tilt the response fades linearly to 0 at grazing incidence.
-    graze = np.minimum((math.pi / 2 - bb) / (math.pi / 2 - tilts[-1]), 1.0)
+    graze = np.maximum(np.minimum((math.pi / 2 - bb) / (math.pi / 2 - tilts[-1]), 1.0), 0.0)
     t = np.stack([_bilinear(gaps, tilts, diff, gg, np.minimum(bb, tilts[-1])) * graze,
                   _bilinear(gaps, tilts, spec, gg, np.minimum(bb, tilts[-1])) * graze])  # (2, n_g, n_c)
     pad = np.pad(t, ((0, 0), (0, 1), (0, 1)), mode="edge")
