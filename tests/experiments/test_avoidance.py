@@ -16,7 +16,7 @@ KEYS = {"runs", "contacts_on", "contacts_off", "intrusion_time_s_on", "intrusion
 
 
 def test_section_results_and_report(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """One drawn run per scenario (the quick run uses 2): every scenario reports the contract keys; the
+    """One drawn run per scenario (as the quick run): every scenario reports the contract keys; the
     controller avoids contact in each and spends less time in intrusion than the open-loop command."""
     monkeypatch.setattr(section, "QUICK_RUNS", 1)
     seen: list[float] = []

@@ -10,8 +10,8 @@ does not read them). Figures per scenario: runs with a contact
 intrusion distance, summed over runs), minimum true clearance, tip tracking
 error of the commanded motion, controller compute time per frame.
 
-Quick: 2 runs per scenario; full: 50. Runs are spread over up to two worker
-processes; each run depends only on its own seed, so the figures do not
+Quick: 1 run per scenario (the whole quick run of every section must stay
+< 1 min); full: 50. Runs are spread over up to two worker processes; each run depends only on its own seed, so the figures do not
 depend on the scheduling.
 """
 
@@ -30,7 +30,7 @@ from circumsense.sim.source import SimSource
 from circumsense.sim.world import World
 
 FULL_RUNS = 50
-QUICK_RUNS = 2
+QUICK_RUNS = 1
 DURATION_S = 4.0
 
 
