@@ -11,8 +11,9 @@ intrusion distance, summed over runs), minimum true clearance, tip tracking
 error of the commanded motion, controller compute time per frame.
 
 Quick: 1 run per scenario (the whole quick run of every section must stay
-< 1 min); full: 50. Runs are spread over up to two worker processes; each run depends only on its own seed, so the figures do not
-depend on the scheduling.
+< 1 min); full: 50. Runs are spread over up to two worker processes; each
+run depends only on its own seed, so the figures do not depend on the
+scheduling.
 """
 
 from __future__ import annotations
