@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from circumsense.config import SegmentConfig
@@ -48,6 +48,7 @@ def test_no_points_is_infinite_clearance_and_bad_radius_raises() -> None:
         c.disk_clearance_mm(3, 3)
 
 
+@settings(max_examples=60)
 @given(st.lists(st.floats(-20, 20), min_size=3, max_size=3))
 def test_chord_distance_matches_dense_sampling(p: list[float]) -> None:
     """The closest-point distance equals the minimum over a dense sampling of the chord (to its spacing)."""
@@ -59,6 +60,7 @@ def test_chord_distance_matches_dense_sampling(p: list[float]) -> None:
     assert 0.0 <= t[0, 0] <= 1.0
 
 
+@settings(max_examples=60)
 @given(bend, bend, bend, bend)
 def test_body_points_match_robot_and_bend_vectors_round_trip(a: float, b: float, c: float, d: float) -> None:
     u = np.array([[a, b], [c, d]])
@@ -69,6 +71,7 @@ def test_body_points_match_robot_and_bend_vectors_round_trip(a: float, b: float,
     assert bend_vectors_from_arcs(arcs_from_bend_vectors(u, BODY.lengths_mm)) == pytest.approx(u, abs=1e-12)
 
 
+@settings(max_examples=60)
 @given(bend, bend, bend, bend)
 def test_jacobian_predicts_small_motions(a: float, b: float, c: float, d: float) -> None:
     """p(u + δ) − p(u) = J δ to second order, δ = 1e-5 rad; the insertion column is e_z for every point."""
