@@ -172,3 +172,18 @@ def test_disabled_controller_follows_the_command_within_limits_and_errors() -> N
         AvoidanceController(MULTI).step(0.0, DT, q, 0.0, MotionCommand(np.zeros((2, 2))), None)
     with pytest.raises(ConfigError, match="cable_rate_mm_s"):
         AvoidanceParams(cable_rate_mm_s=0.0)
+
+
+def test_tip_velocity_command_moves_the_tip_that_way() -> None:
+    """A sideways tip velocity (nothing near) moves the tip along it: the PCC tip Jacobian of a
+    slightly bent robot has full rank sideways, so the damped least squares step points within
+    a few degrees of the command."""
+    ctrl = AvoidanceController(MULTI)
+    u = np.array([[0.1, 0.05], [0.05, -0.1]])
+    q = ctrl.body.cable_lengths_mm(u)
+    v = np.array([3.0, -4.0, 0.0])
+    out = ctrl.step(0.0, DT, q, 0.0, MotionCommand(u, tip_velocity_mm_s=v), _clear_map(MULTI, q))
+    d_tip = ctrl.body.tip_mm(out.bend_rad) - ctrl.body.tip_mm(u)
+    assert d_tip @ v / (np.linalg.norm(d_tip) * np.linalg.norm(v)) > math.cos(math.radians(10))
+    with pytest.raises(ConfigError, match="tip_velocity_mm_s"):
+        ctrl.step(0.0, DT, q, 0.0, MotionCommand(u, tip_velocity_mm_s=np.array([1.0, 0.0])), None)

@@ -140,10 +140,16 @@ class MotionCommand:
         Target bend vector ``θ [cos φ, sin φ]`` of every segment, rad.
     insertion_rate_mm_s : float
         Commanded insertion speed along the base's +z, mm/s (>= 0 advances).
+    tip_velocity_mm_s : ndarray, shape (3,), optional
+        A tip velocity in the world frame, mm/s, instead of the bend target: the
+        bend part of the command is then its damped-least-squares solution
+        ``du = Jᵀ (J Jᵀ + μ² I)⁻¹ v dt`` over the tip Jacobian (the insertion
+        part stays ``insertion_rate_mm_s``).
     """
 
     bend_target_rad: FloatArray
     insertion_rate_mm_s: float = 0.0
+    tip_velocity_mm_s: FloatArray | None = None
 
     @classmethod
     def from_arcs(cls, arcs: FloatArray, insertion_rate_mm_s: float = 0.0) -> MotionCommand:
@@ -390,7 +396,11 @@ class AvoidanceController:
             raise ConfigError(f"MotionCommand.bend_target_rad has shape {target.shape}: expected ({ns}, 2)")
         ds_cmd = command.insertion_rate_mm_s * dt_s
         ds_cap = math.copysign(min(abs(ds_cmd), self.params.insertion_rate_mm_s * dt_s), ds_cmd)
-        x_cmd = np.concatenate([(target - u).ravel(), [ds_cap]])
+        if command.tip_velocity_mm_s is None:
+            du_cmd = (target - u).ravel()
+        else:
+            du_cmd = self._tip_dls(u, np.asarray(command.tip_velocity_mm_s, dtype=float), dt_s, ds_cap)
+        x_cmd = np.concatenate([du_cmd, [ds_cap]])
         G, h = self._limit_rows(u, dt_s)
         x_lim = self._scale_into(G, h, x_cmd)
         self._remember_insertion(t_now_s, insertion_mm)
@@ -415,6 +425,15 @@ class AvoidanceController:
         return ControlStep(bend_rad=u_new, arcs=arcs, cable_lengths_mm=q, insertion_mm=insertion_mm + float(x[-1]),
                            map_clearance_mm=clearance, n_constraints=n_rows, modified=modified,
                            compute_s=time.perf_counter() - t0)
+
+    def _tip_dls(self, u: FloatArray, v_mm_s: FloatArray, dt_s: float, ds: float) -> FloatArray:
+        """Bend change for a tip velocity (damped least squares, μ = 1 mm/rad), the insertion's share removed."""
+        if v_mm_s.shape != (3,) or not np.isfinite(v_mm_s).all():
+            raise ConfigError(f"MotionCommand.tip_velocity_mm_s = {v_mm_s.tolist()}: expected a finite 3-vector, mm/s")
+        _, J, _ = self.body.points_and_jacobian(u)
+        Jt = J[-1, :, :-1]  # tip, bend columns
+        want = v_mm_s * dt_s - J[-1, :, -1] * ds
+        return np.asarray(Jt.T @ np.linalg.solve(Jt @ Jt.T + np.eye(3), want))
 
     def _solve(self, x_cmd: FloatArray, G: FloatArray, h: FloatArray, g_obs: FloatArray,
                d_obs: FloatArray, g_ray: FloatArray, h_ray: FloatArray, dt_s: float, ds_cap: float) -> FloatArray:
