@@ -1,0 +1,68 @@
+"""The simulated source in a lumen: several rings on several disks, a bent robot, seeds."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from circumsense.config import Config, RingConfig, SegmentConfig
+from circumsense.kinematics import Robot
+from circumsense.sim.electronics import ElectronicsParams
+from circumsense.sim.lumens import CurvedTube, Tube
+from circumsense.sim.motion import ArcTrajectory, Motion, StraightTrajectory
+from circumsense.sim.source import SimSource
+from circumsense.sim.world import World
+
+TWO_RINGS = Config(
+    segments=(SegmentConfig(),),
+    rings=(RingConfig(name="a", disk=3, sleeve_diameter_mm=11.0, channels=(0, 1, 2, 3)),
+           RingConfig(name="b", disk=8, n_units=3, sleeve_diameter_mm=9.0, unit_spacing_mm=4.0,
+                      channels=(4, 5, 6))),
+)
+
+
+class _Bend:
+    """A fixed bend θ = 0.8 rad toward φ = 1.1 rad."""
+
+    def arcs(self, t_s: float) -> np.ndarray:
+        return np.array([[0.8, 1.1, 60.0]])
+
+
+def test_two_rings_in_a_straight_lumen_see_radius_minus_their_half_sleeve() -> None:
+    """Tube of radius 7 mm around the straight backbone: ring a (D_o 11) sees 1.5 mm, ring b (D_o 9) 2.5."""
+    motion = Motion(Robot(TWO_RINGS.segments), StraightTrajectory((60.0,)))
+    sim = SimSource(TWO_RINGS, World((Tube((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), 7.0),)), motion, seed=0)
+    frame, truth = sim.next_frame()
+    np.testing.assert_allclose(truth.gap_mm, [1.5] * 4 + [2.5] * 3, atol=1e-12)
+    assert frame.readings_counts.shape == (7,)
+    assert truth.T_world_disk.shape == (2, 4, 4)
+    np.testing.assert_allclose(truth.T_world_disk[:, 2, 3], [18.0, 48.0])  # disks 3 and 8 of 10 on 60 mm
+
+
+def test_two_rings_in_the_lumen_that_follows_the_bent_robot() -> None:
+    """A curved lumen along the robot's own arc: both rings keep their straight-lumen gaps."""
+    traj: ArcTrajectory = _Bend()
+    motion = Motion(Robot(TWO_RINGS.segments), traj)
+    world = World((CurvedTube.along_arc(0.8, 1.1, 60.0, 7.0),))
+    _, truth = SimSource(TWO_RINGS, world, motion, seed=0).next_frame()
+    np.testing.assert_allclose(truth.gap_mm, [1.5] * 4 + [2.5] * 3, atol=1e-9)
+
+
+def test_crosstalk_stays_within_a_ring() -> None:
+    motion = Motion(Robot(TWO_RINGS.segments), StraightTrajectory((60.0,)))
+    sim = SimSource(TWO_RINGS, World(), motion, seed=0, electronics=ElectronicsParams(crosstalk=0.03))
+    m = sim._crosstalk
+    assert m is not None
+    assert m[3, 4] == 0.0 and m[4, 3] == 0.0  # last unit of ring a, first of ring b
+    assert m[0, 1] == m[5, 6] == 0.03 and m[0, 2] == 0.0
+
+
+def test_same_seed_same_stream_other_seed_other_stream() -> None:
+    motion = Motion(Robot(TWO_RINGS.segments), StraightTrajectory((60.0,)))
+    world = World((Tube((0.0, 0.0, 0.0), (0.0, 0.0, 1.0), 7.0),))
+
+    def stream(seed: int) -> np.ndarray:
+        sim = SimSource(TWO_RINGS, world, motion, seed=seed)
+        return np.array([f.readings_counts for f, _ in sim.frames(1.0)])
+
+    np.testing.assert_array_equal(stream(5), stream(5))
+    assert not np.array_equal(stream(5), stream(6))
