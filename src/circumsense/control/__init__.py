@@ -1,1 +1,13 @@
-"""control"""
+"""Obstacle avoidance on top of the map (issue 7, docs/avoidance.md).
+
+- :class:`AvoidanceController`: a velocity-damper QP over the PCC Jacobian that turns a
+  :class:`MotionCommand` and the :class:`~circumsense.mapping.ObstacleMap` into cable-length
+  (and insertion) commands;
+- :class:`BodyModel`: backbone points and Jacobians in bend-vector space;
+- :func:`run_closed_loop`: the loop on the simulator (imported lazily: it pulls in the pipeline).
+"""
+
+from circumsense.control.avoidance import AvoidanceController, AvoidanceParams, ControlStep, MotionCommand
+from circumsense.control.body import BodyModel
+
+__all__ = ["AvoidanceController", "AvoidanceParams", "BodyModel", "ControlStep", "MotionCommand"]
