@@ -10,7 +10,8 @@ calibrated on the simulated stage like ``circumsense demo``:
    of ``zones.intrusion_mm`` (interpolated between frames; :class:`~circumsense.evaluation.Evaluator`).
 2. The same at **1 kHz** (the windows are in samples, so 10x shorter in time).
 3. **A static scene** with spikes: plates parked at 1.3, 1.6 and 2.5 mm and nothing in front of
-   the fourth unit, for one simulated hour (``--quick``: 1 minute, and 24 / 6 approach events);
+   the fourth unit, for one simulated hour (``--quick``: 1 minute). Approach events: 240 at
+   100 Hz and 20 at 1 kHz (``--quick``: 24 and 6);
    every ``INTRUSION`` onset is a false alarm (the nearest plate is 0.3 mm outside the intrusion zone, beyond the
    evaluator's 0.25 mm margin). The static scene's counts are drawn in blocks (no ray casting
    per frame: nothing moves); the pipeline still runs frame by frame.
@@ -152,7 +153,7 @@ def run(ctx: ExperimentContext) -> SectionResult:
     """The ``latency`` section of ``circumsense experiments``."""
     cfg = ctx.config
     n_events = 24 if ctx.quick else 240
-    n_events_1k = 6 if ctx.quick else 60
+    n_events_1k = 6 if ctx.quick else 20
     static_s = 60.0 if ctx.quick else 3600.0
     ctx.progress("latency", 0.0)
     r100 = run_latency_events(cfg, n_events, ctx.seed)
