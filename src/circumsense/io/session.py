@@ -93,6 +93,9 @@ def run_session(source: Source, pipeline: Any, *, seconds: float | None = None,
             if should_stop is not None and should_stop():
                 break
             frame = source.read(0.02)
+            set_link = getattr(pipeline, "set_link_health", None)
+            if set_link is not None:  # CRC errors and a closed port are only seen through the link's health
+                set_link(source.health())
             if frame is None:
                 if getattr(source, "exhausted", False):  # a replay that has ended
                     break
