@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from circumsense.config import Config
 
 
@@ -82,7 +84,9 @@ def fmt(x: Any, digits: int = 3) -> str:
     """A number for a markdown table: ``digits`` significant figures, "—" for None/NaN."""
     if x is None:
         return "—"
-    if isinstance(x, float | int):
+    if isinstance(x, int | np.integer) and not isinstance(x, bool):
+        return str(int(x))
+    if isinstance(x, float | np.floating):
         v = float(x)
         if v != v:
             return "—"

@@ -157,11 +157,12 @@ def run(ctx: ExperimentContext) -> SectionResult:
                      [[r["group"], r["label"], r["rmse_mm"], r["bias_mm"], f"{100 * r['in_range']:.0f} %"]
                       for r in rows])
           + f"\nGaps {', '.join(f'{g:g}' for g in gaps)} mm, every unit, scored on settled frames against the "
-          "true gap. The paper reports no such sweep. A tilted or darker surface returns less light and reads "
-          "as farther (positive bias, growing with the gap); a brighter one as nearer; steady ambient light "
-          "adds to the reading and reads as nearer; 100 Hz flicker sampled at exactly 100 Hz is a constant "
-          "offset, 120 Hz flicker a 20 Hz ripple the filter only partly removes; crosstalk from neighbours "
-          "that also see a wall reads as nearer. The map's zones inherit these biases: calibrate on the "
-          "tissue and angle you will meet, or budget the bias into the zone thresholds.\n\n"
+          "true gap. The paper reports no such sweep. A tilted or darker surface returns less light and "
+          "reads as farther (positive bias; how much depends on the gap, see the figure); a brighter one "
+          "as nearer; steady ambient light adds to the reading and reads as nearer; 100 Hz flicker "
+          "sampled at exactly 100 Hz is a constant offset (its curve hides under steady 0.2 V), 120 Hz "
+          "flicker a 20 Hz ripple the filter only partly removes; crosstalk from neighbours that also "
+          "see a wall reads as nearer. The map's zones inherit these biases: calibrate on the tissue "
+          "and angle you will meet, or budget the bias into the zone thresholds.\n\n"
           "![robustness](robustness.png)\n")
     return SectionResult(results=results, report_md=md, figures=[path])
