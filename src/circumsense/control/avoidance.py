@@ -105,7 +105,7 @@ class AvoidanceParams:
     free_space_gain_per_s: float = 3.0
     influence_mm: float = 2.5
     warning_weight: float = 1000.0
-    margin_mm: float = 0.5
+    margin_mm: float = 0.75
     max_body_speed_mm_s: float = 10.0
     damping: float = 1e-3
     unit_half_fov_rad: float = math.radians(30.0)
