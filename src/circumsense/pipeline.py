@@ -18,6 +18,7 @@ turns units failing a sensor or link check ``UNKNOWN`` with the reason (docs/lat
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import replace
 
@@ -100,6 +101,7 @@ class Pipeline:
         self.health = HealthMonitor(config, self.calibration)
         self.decider = ZoneDecider(config.zones, self.calibration)
         self._unhealthy_before = np.zeros(config.n_units, dtype=bool)
+        self._any_unhealthy_before = False
         self._nan_gaps = np.full(config.n_units, np.nan)
         self._recovering = (f"recovering: waiting for {config.zones.release_samples} consistent samples")
         self.last_ranges: Ranges | None = None
@@ -130,7 +132,7 @@ class Pipeline:
         fast = median_push(self.fast, raw, valid)
         unhealthy = self.health.check(frame.t_s, frame.seq, raw, fast)
         q = frame.cable_lengths_mm
-        if q.shape == (self.n_cables,) and np.isfinite(q).all():
+        if q.shape == (self.n_cables,) and math.isfinite(sum(q.tolist())):  # NaN and inf propagate through the sum
             T_world_disk = self.robot.T_world_disk(q, self.ring_disks)
             p_world_sensor, o_world_sensor = self.layout.rays_world(T_world_disk)
         else:
@@ -146,20 +148,25 @@ class Pipeline:
                             status=np.where(unhealthy, _INVALID, ranges.status).astype(np.int8))
         self.last_ranges = ranges
         self.last_fast_counts = fast
-        m = self.map.update(frame.t_s, frame.seq, ranges, p_world_sensor, o_world_sensor, T_world_disk)
-        unknown = m.zones == _UNKNOWN
+        p_obstacle = self.map.observe(frame.t_s, ranges, p_world_sensor, o_world_sensor)
+        # Units without evidence: an invalid reading, or out of range where the band cannot vouch for safety.
+        unknown = ranges.status == _INVALID
+        if not self.map.oor_is_safe_all:
+            unknown |= (ranges.status == _OUT_OF_RANGE) & ~self.map.oor_is_safe
         if any_unhealthy:
             unknown |= unhealthy
         zones = self.decider.decide(filtered, fast, unknown, unhealthy if any_unhealthy else None)
-        recovered = self._unhealthy_before & ~unhealthy
-        if any_true(recovered):  # the fault's samples must not vote on the unit's new readings
-            self.filter.reset_channels(recovered)
-            median_reset_channels(self.fast, recovered)
+        if self._any_unhealthy_before:
+            recovered = self._unhealthy_before & ~unhealthy
+            if any_true(recovered):  # the fault's samples must not vote on the unit's new readings
+                self.filter.reset_channels(recovered)
+                median_reset_channels(self.fast, recovered)
         self._unhealthy_before = unhealthy
+        self._any_unhealthy_before = any_unhealthy
         update = MapUpdate(
-            t_s=m.t_s, seq=m.seq, zones=zones, gap_mm=m.gap_mm, status=m.status, filtered_counts=m.filtered_counts,
-            p_world_sensor_mm=m.p_world_sensor_mm, o_world_sensor=m.o_world_sensor,
-            p_world_obstacle_mm=m.p_world_obstacle_mm, T_world_disk=m.T_world_disk,
+            t_s=frame.t_s, seq=frame.seq, zones=zones, gap_mm=ranges.gap_mm, status=ranges.status,
+            filtered_counts=filtered, p_world_sensor_mm=p_world_sensor, o_world_sensor=o_world_sensor,
+            p_world_obstacle_mm=p_obstacle, T_world_disk=T_world_disk,
             reasons=self._reasons(zones, ranges.status, unhealthy, any_unhealthy),
             compute_s=time.perf_counter() - t0)
         self.map.last = update

@@ -12,9 +12,13 @@ is contact; an inverted circuit (``k > 0``) flips it. The paper's
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from circumsense.calibration import Calibration, LogisticParams, gap_from_reading
+from circumsense.calibration import Calibration, LogisticParams
+from circumsense.calibration.model import gap_from_reading_in_band
+from circumsense.filtering.ring import any_true
 from circumsense.messages import FloatArray, Ranges, RangeStatus
 
 # Plain ints: IntEnum attribute access costs more than the arithmetic on a few units.
@@ -47,6 +51,7 @@ class Ranger:
         self._far_limit = np.where(rising_is_near, a.v_low, a.v_high) * self._sign
         self._band_lo = np.minimum(a.v_low, a.v_high)
         self._band_hi = np.maximum(a.v_low, a.v_high)
+        self._all_in_range = np.full(self._sign.shape[0], _IN_RANGE, dtype=np.int8)
 
     @property
     def n_units(self) -> int:
@@ -71,11 +76,17 @@ class Ranger:
         contact = signed > self._near_limit  # NaN compares False: neither contact nor far
         far = signed < self._far_limit
         # Inside the band the inverse is defined; clipping first keeps it warning-free and bounded.
-        gap = gap_from_reading(np.clip(filtered_counts, self._band_lo, self._band_hi), self._params)
-        gap[contact] = 0.0
-        gap[far] = self.max_distance_mm
-        status = np.full(gap.shape, _IN_RANGE, dtype=np.int8)
-        status[contact] = _CONTACT
-        status[far] = _OUT_OF_RANGE
-        status[np.isnan(filtered_counts)] = _INVALID
+        # (np.maximum/np.minimum: np.clip's Python wrapper costs more than the arithmetic at a few units.)
+        gap = gap_from_reading_in_band(np.minimum(np.maximum(filtered_counts, self._band_lo), self._band_hi),
+                                       self._params)
+        status = self._all_in_range.copy()
+        # Each fix-up only when needed: the common frame has every unit in range.
+        if any_true(contact):
+            gap[contact] = 0.0
+            status[contact] = _CONTACT
+        if any_true(far):
+            gap[far] = self.max_distance_mm
+            status[far] = _OUT_OF_RANGE
+        if not math.isfinite(sum(filtered_counts.tolist())):
+            status[np.isnan(filtered_counts)] = _INVALID
         return Ranges(t_s=t_s, filtered_counts=filtered_counts, gap_mm=gap, status=status)

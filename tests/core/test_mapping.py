@@ -88,13 +88,13 @@ def test_zones_unknown_before_first_frame() -> None:
 def test_history_ages_out_and_memory_is_bounded() -> None:
     config = load_config()  # max_age_s = 2.0, 100 Hz, 4 units
     m = ObstacleMap(config, gap_far_mm=np.full(4, 4.0))
-    cap = m._hist_t.shape[0]
+    cap = m._hist_gap.shape[0]
     p, o, T = _rays()
     for k in range(1000):
         t = k / 100
         m.update(t, k, _ranges(t, [1.5] * 4, [S.IN_RANGE] * 4), p, o, T)
     pts, age, unit = m.obstacle_points(9.99)
-    assert m._hist_t.shape[0] == cap
+    assert m._hist_gap.shape[0] == cap
     assert age.max() <= 2.0 and len(pts) == 4 * 201
     assert set(unit.tolist()) == {0, 1, 2, 3}
     pts_late, _, _ = m.obstacle_points(12.5)

@@ -116,6 +116,17 @@ def gap_from_reading(reading: ArrayLike, params: LogisticParams) -> FloatArray:
     return np.asarray(params.d0_mm - ratio / params.k_per_mm, dtype=np.float64)
 
 
+def gap_from_reading_in_band(reading: FloatArray, params: LogisticParams) -> FloatArray:
+    """:func:`gap_from_reading` for readings already inside ``(epsilon, epsilon + v_max)``.
+
+    No masks, so it is a handful of ufuncs: the ranging hot path clips readings to
+    each unit's valid band first (which lies inside that interval) and calls this.
+    Outside the interval the result is NaN (with numpy's warning), never silently finite.
+    """
+    return np.asarray(params.d0_mm - np.log(params.v_max / (reading - params.epsilon) - 1.0) / params.k_per_mm,
+                      dtype=np.float64)
+
+
 def slope_from_gap(gap_mm: ArrayLike, params: LogisticParams) -> FloatArray:
     """Sensitivity ``dV/dd = v_max k s (1 - s)``, reading units per mm.
 

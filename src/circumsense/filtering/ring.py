@@ -47,7 +47,7 @@ def push(buffer: FloatArray, head: int, x: FloatArray, valid: BoolArray | None) 
 def split_valid(x: FloatArray) -> BoolArray | None:
     """``None`` if every sample of ``x`` (shape (n,)) is finite, else the finite mask (n,)."""
     valid = np.isfinite(x)
-    return None if valid.all() else valid
+    return None if all_true(valid) else valid
 
 
 #: Up to this many elements, a per-frame reduction is cheaper through a Python list than through

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from circumsense.config import Config
+from circumsense.filtering.ring import all_true
 from circumsense.mapping.zones import worst_zone, zones_from_gaps
 from circumsense.messages import FloatArray, IntArray, MapUpdate, Ranges, RangeStatus, Zone
 
@@ -64,13 +65,14 @@ class ObstacleMap:
         self.stale_s, self.max_age_s = z.stale_s, z.max_age_s
         self.n_units = config.n_units
         self.oor_is_safe = np.asarray(gap_far_mm, dtype=float) > self.warning_mm
+        self.oor_is_safe_all = bool(self.oor_is_safe.all())
         self.ring_of_unit = np.repeat(np.arange(len(config.rings)), [r.n_units for r in config.rings])
         self.last_valid_t_s = np.full(self.n_units, -math.inf)
-        cap = history_capacity or max(16, int(1.1 * z.max_age_s * config.rate_hz * self.n_units) + 1)
-        self._hist_t = np.full(cap, -math.inf)
-        self._hist_unit = np.zeros(cap, dtype=np.int32)
+        frames = (history_capacity or int(1.1 * z.max_age_s * config.rate_hz * self.n_units) + 1) // self.n_units
+        cap = max(4, frames) * self.n_units  # whole frames: slot i always holds unit i % n_units
+        self._hist_frame_t = np.full(cap // self.n_units, -math.inf)  # one time stamp per stored frame
+        self._hist_unit = np.tile(np.arange(self.n_units, dtype=np.int32), cap // self.n_units)
         self._hist_p = np.full((cap, 3), np.nan)
-        self._hist_n = np.full((cap, 3), np.nan)
         self._hist_gap = np.full(cap, np.nan)
         self._hist_next = 0
         self.last: MapUpdate | None = None
@@ -88,16 +90,10 @@ class ObstacleMap:
         p_world_sensor_mm, o_world_sensor : ndarray, shape (n_units, 3)
             Sensor positions (mm) and outward directions in the world frame.
         """
-        status = ranges.status
-        self.last_valid_t_s[status != _INVALID] = t_s
-        zones = zones_from_gaps(ranges.gap_mm, status, intrusion_mm=self.intrusion_mm,
+        zones = zones_from_gaps(ranges.gap_mm, ranges.status, intrusion_mm=self.intrusion_mm,
                                 warning_mm=self.warning_mm, out_of_range_is_safe=self.oor_is_safe)
-        seen = (status == _IN_RANGE) | (status == _CONTACT)
-        p_obstacle = p_world_sensor_mm + ranges.gap_mm[:, None] * o_world_sensor
-        p_obstacle[~seen] = np.nan
-        if seen.any():
-            idx = np.flatnonzero(seen)
-            self._remember(t_s, idx, p_obstacle[idx], -o_world_sensor[idx], ranges.gap_mm[idx])
+        p_obstacle = self.observe(t_s, ranges, p_world_sensor_mm, o_world_sensor)
+        status = ranges.status
         update = MapUpdate(
             t_s=t_s, seq=seq, zones=zones, gap_mm=ranges.gap_mm, status=status,
             filtered_counts=ranges.filtered_counts, p_world_sensor_mm=p_world_sensor_mm,
@@ -108,17 +104,31 @@ class ObstacleMap:
         self.last = update
         return update
 
-    def _remember(self, t_s: float, units: np.ndarray, p: FloatArray, n: FloatArray, gap: FloatArray) -> None:
-        cap = self._hist_t.shape[0]
-        k = units.shape[0]
+    def observe(self, t_s: float, ranges: Ranges, p_world_sensor_mm: FloatArray,
+                o_world_sensor: FloatArray) -> FloatArray:
+        """Fold one frame's ranges into the map's memory, without deciding zones.
+
+        Returns the obstacle point per unit, shape (n_units, 3), NaN where the unit
+        saw none. The pipeline decides zones itself and then sets :attr:`last`;
+        :meth:`update` is this plus the plain threshold zones.
+        """
+        status = ranges.status
+        self.last_valid_t_s[status != _INVALID] = t_s
+        seen = (status == _IN_RANGE) | (status == _CONTACT)
+        p_obstacle = p_world_sensor_mm + ranges.gap_mm[:, None] * o_world_sensor
+        if not all_true(seen):
+            p_obstacle[~seen] = np.nan
+        # Every unit takes a slot each frame (NaN where it saw nothing): a fixed-size write, no indexing.
+        self._remember(t_s, p_obstacle, ranges.gap_mm)
+        return p_obstacle
+
+    def _remember(self, t_s: float, p: FloatArray, gap: FloatArray) -> None:
+        n = self.n_units
         start = self._hist_next
-        slots: slice | np.ndarray = slice(start, start + k) if start + k <= cap else (start + np.arange(k)) % cap
-        self._hist_t[slots] = t_s
-        self._hist_unit[slots] = units
-        self._hist_p[slots] = p
-        self._hist_n[slots] = n
-        self._hist_gap[slots] = gap
-        self._hist_next = int((self._hist_next + k) % cap)
+        self._hist_frame_t[start // n] = t_s
+        self._hist_p[start:start + n] = p
+        self._hist_gap[start:start + n] = gap
+        self._hist_next = 0 if start + 2 * n > self._hist_gap.shape[0] else start + n
 
     def _reasons(self, zones: IntArray, status: IntArray) -> tuple[str, ...]:
         if not (zones == _UNKNOWN).any():
@@ -206,8 +216,8 @@ class ObstacleMap:
         unit : ndarray of int, shape (n,)
         """
         horizon = self.max_age_s if max_age_s is None else max_age_s
-        age = t_now_s - self._hist_t
-        keep = (age >= 0) & (age <= horizon)
+        age = t_now_s - np.repeat(self._hist_frame_t, self.n_units)
+        keep = (age >= 0) & (age <= horizon) & np.isfinite(self._hist_gap)
         p = self._hist_p[keep]
         if T_frame_world is not None:
             p = p @ T_frame_world[:3, :3].T + T_frame_world[:3, 3]
