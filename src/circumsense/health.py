@@ -45,7 +45,7 @@ import numpy as np
 
 from circumsense.calibration import Calibration
 from circumsense.config import Config
-from circumsense.filtering.ring import any_true, finite_max, finite_min
+from circumsense.filtering.ring import SMALL, any_true, finite_max, finite_min
 from circumsense.messages import FloatArray
 
 log = logging.getLogger("circumsense.health")
@@ -91,6 +91,11 @@ class HealthMonitor:
         band_hi = np.where(self._sign > 0, peak_limit, -dark_limit)
         band_lo = np.where(self._sign > 0, dark_limit, -peak_limit)
         self._band_mid, self._band_half = 0.5 * (band_hi + band_lo), 0.5 * (band_hi - band_lo)
+        # Bounds of the band screen in check(): inside [max band_lo, min band_hi], shrunk by a margin far
+        # above the rounding of |fast - mid| > half, no unit can be out of its band.
+        screen_margin = 1e-9 * (1.0 + float(np.max(np.abs(np.concatenate([band_lo, band_hi])))))
+        self._band_screen_lo = float(np.max(band_lo)) + screen_margin
+        self._band_screen_hi = float(np.min(band_hi)) - screen_margin
         ring_of_unit = np.repeat(np.arange(len(config.rings)), [r.n_units for r in config.rings])
         self._ring_masks = [ring_of_unit == r for r in range(len(config.rings))]
         self._ring_min = [min(h.jump_min_units, r.n_units) if r.n_units >= 2 else 0 for r in config.rings]
@@ -156,7 +161,8 @@ class HealthMonitor:
         return self._link_reason
 
     # --- per frame ----------------------------------------------------------------------------------
-    def check(self, t_s: float, seq: int, raw_counts: FloatArray, fast_counts: FloatArray) -> BoolArray:
+    def check(self, t_s: float, seq: int, raw_counts: FloatArray, fast_counts: FloatArray,
+              all_finite: bool | None = None) -> BoolArray:
         """Run every check on one frame.
 
         Parameters
@@ -169,6 +175,8 @@ class HealthMonitor:
             The units' raw readings, counts (NaN = missing).
         fast_counts : ndarray, shape (n_units,)
             The running median of the fast path, counts (NaN during warm-up or when missing).
+        all_finite : bool, optional
+            Whether every raw reading is finite, if the caller knows (it saves a test per frame).
 
         Returns
         -------
@@ -184,22 +192,40 @@ class HealthMonitor:
         prev = self._prev_raw
         # Each check first asks "anything at all?" with one reduction: at a few units numpy's
         # per-call overhead, not the arithmetic, is the cost, and the answer is almost always no.
-        abs_step = np.abs(raw_counts - prev)  # NaN where either sample is missing
+        step = raw_counts - prev
+        abs_step = np.abs(step)  # NaN where either sample is missing
         np.copyto(self._last_change, frame, where=abs_step > 0.0)  # NaN compares False
         stuck_any = frame - min(self._last_change.tolist()) >= h.stuck_samples - 1
-        lo, hi = finite_min(raw_counts), finite_max(raw_counts)
+        if all_finite is None:
+            all_finite = math.isfinite(sum(raw_counts.tolist()))  # NaN and inf propagate through the sum
+        if all_finite and self.n_units <= SMALL:
+            raw_list = raw_counts.tolist()
+            lo, hi = min(raw_list), max(raw_list)
+        else:
+            lo, hi = finite_min(raw_counts), finite_max(raw_counts)
         if lo <= h.rail_low_counts or hi >= h.rail_high_counts or self._rail_any:
             at_rail = (raw_counts <= h.rail_low_counts) | (raw_counts >= h.rail_high_counts)
             self._rail_run = np.where(at_rail, self._rail_run + 1, 0)
             self._rail_any = any_true(at_rail)
-        band = (np.abs(fast_counts - self._band_mid) > self._band_half)  # NaN: False
-        band_any = any_true(band)
+        # Screen first: a fast reading inside every unit's band (with a margin covering the rounding
+        # of the exact test) cannot fail it, so the exact per-unit test runs only near a band edge.
+        band: BoolArray | None = None
+        if finite_min(fast_counts) < self._band_screen_lo or finite_max(fast_counts) > self._band_screen_hi:
+            band = np.abs(fast_counts - self._band_mid) > self._band_half  # NaN: False
+            band_any = any_true(band)
+        else:
+            band_any = False
         if self._jump_any or finite_max(abs_step) >= h.jump_counts:
-            self._jumps(t_s, raw_counts - prev, fast_counts)
-        np.copyto(prev, raw_counts, where=np.isfinite(raw_counts))
+            self._jumps(t_s, step, fast_counts)
+        if all_finite:
+            np.copyto(prev, raw_counts)
+        else:
+            np.copyto(prev, raw_counts, where=np.isfinite(raw_counts))
         if not (stuck_any or self._rail_any or band_any or self._jump_any or link_reason or self._any_bad):
             self.unhealthy = self._none
             return self._none  # the common frame
+        if band is None:
+            band = self._none
         rail = self._rail_run >= h.rail_samples
         stuck = (frame - self._last_change) >= h.stuck_samples - 1
         bad = rail | stuck | band | self._jump_active

@@ -29,7 +29,7 @@ from circumsense.config import Config
 from circumsense.errors import CalibrationError
 from circumsense.filtering import StreamingFilter
 from circumsense.filtering.fast import median_init, median_push, median_reset_channels
-from circumsense.filtering.ring import any_true, split_valid
+from circumsense.filtering.ring import SMALL, any_true, split_valid
 from circumsense.health import HealthMonitor, LinkStatus
 from circumsense.kinematics import Robot
 from circumsense.mapping import ObstacleMap
@@ -94,6 +94,7 @@ class Pipeline:
         self._nan_rays = np.full((config.n_units, 3), np.nan)
         self.unit_channels = np.asarray(config.unit_channels, dtype=np.intp)
         self.n_channels = config.n_channels
+        self._identity_channels = self.unit_channels.tolist() == list(range(self.n_channels))
         self.filter = StreamingFilter(config.n_units, config.filter)
         self.ranger = Ranger(self.calibration, config.ranging.max_distance_mm)
         self.map = ObstacleMap(config, self.ranger.gap_far_mm)
@@ -103,6 +104,8 @@ class Pipeline:
         self._unhealthy_before = np.zeros(config.n_units, dtype=bool)
         self._any_unhealthy_before = False
         self._nan_gaps = np.full(config.n_units, np.nan)
+        self._small = config.n_units <= SMALL
+        self._no_units = np.zeros(config.n_units, dtype=bool)
         self._recovering = (f"recovering: waiting for {config.zones.release_samples} consistent samples")
         self.last_ranges: Ranges | None = None
         self.last_fast_counts = np.full(config.n_units, np.nan)  #: the fast path's running median, counts
@@ -115,6 +118,8 @@ class Pipeline:
 
     def _unit_readings(self, frame: RawFrame) -> np.ndarray:
         r = frame.readings_counts
+        if self._identity_channels and r.shape == (self.n_channels,):
+            return np.array(r, dtype=np.float64)  # unit i is channel i: a plain copy, no gather
         if r.shape[0] >= self.n_channels:
             return np.asarray(r[self.unit_channels], dtype=float)
         # A short frame: the channels it lacks are missing readings, not an error.
@@ -127,10 +132,10 @@ class Pipeline:
         """Process one frame (Algorithm 1, lines 1-13) and return the map update."""
         t0 = time.perf_counter()
         raw = self._unit_readings(frame)
-        filtered = self.filter.step(raw)
-        valid = split_valid(raw)
+        valid = split_valid(raw)  # one mask for the filter, the fast path and the health checks
+        filtered = self.filter.push(raw, valid)
         fast = median_push(self.fast, raw, valid)
-        unhealthy = self.health.check(frame.t_s, frame.seq, raw, fast)
+        unhealthy = self.health.check(frame.t_s, frame.seq, raw, fast, all_finite=valid is None)
         q = frame.cable_lengths_mm
         if q.shape == (self.n_cables,) and math.isfinite(sum(q.tolist())):  # NaN and inf propagate through the sum
             T_world_disk = self.robot.T_world_disk(q, self.ring_disks)
@@ -150,11 +155,14 @@ class Pipeline:
         self.last_fast_counts = fast
         p_obstacle = self.map.observe(frame.t_s, ranges, p_world_sensor, o_world_sensor)
         # Units without evidence: an invalid reading, or out of range where the band cannot vouch for safety.
-        unknown = ranges.status == _INVALID
+        if self._small and _INVALID not in ranges.status.tolist():  # a list test beats a mask at a few units
+            unknown = self._no_units  # shared and never written: the branches below build new arrays
+        else:
+            unknown = ranges.status == _INVALID
         if not self.map.oor_is_safe_all:
-            unknown |= (ranges.status == _OUT_OF_RANGE) & ~self.map.oor_is_safe
+            unknown = unknown | ((ranges.status == _OUT_OF_RANGE) & ~self.map.oor_is_safe)
         if any_unhealthy:
-            unknown |= unhealthy
+            unknown = unknown | unhealthy
         zones = self.decider.decide(filtered, fast, unknown, unhealthy if any_unhealthy else None)
         if self._any_unhealthy_before:
             recovered = self._unhealthy_before & ~unhealthy

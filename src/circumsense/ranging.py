@@ -51,6 +51,7 @@ class Ranger:
         self._far_limit = np.where(rising_is_near, a.v_low, a.v_high) * self._sign
         self._band_lo = np.minimum(a.v_low, a.v_high)
         self._band_hi = np.maximum(a.v_low, a.v_high)
+        self._all_rising = bool(rising_is_near.all())
         self._all_in_range = np.full(self._sign.shape[0], _IN_RANGE, dtype=np.int8)
 
     @property
@@ -72,7 +73,8 @@ class Ranger:
         Ranges
             ``gap_mm`` is 0 for contact, ``max_distance_mm`` out of range, NaN for invalid.
         """
-        signed = filtered_counts * self._sign
+        # The common calibration (reading rises as the gap closes): the sign is +1, skip the product.
+        signed = filtered_counts if self._all_rising else filtered_counts * self._sign
         contact = signed > self._near_limit  # NaN compares False: neither contact nor far
         far = signed < self._far_limit
         # Inside the band the inverse is defined; clipping first keeps it warning-free and bounded.

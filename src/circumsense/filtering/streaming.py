@@ -99,14 +99,22 @@ def filter_step(state: FilterState, x: FloatArray) -> tuple[FilterState, FloatAr
         Where the Tukey stage rejected its input (raw sample or averaged sample, by order).
     """
     x = np.asarray(x, dtype=np.float64)
-    valid = split_valid(x)  # both stages see the same missing samples: compute the mask once
+    # both stages see the same missing samples: compute the mask once
+    return (state, *filter_push(state, x, split_valid(x)))
+
+
+def filter_push(state: FilterState, x: FloatArray, valid: BoolArray | None) -> tuple[FloatArray, BoolArray]:
+    """:func:`filter_step`'s body for float64 ``x`` given its mask ``split_valid(x)``; returns (y, rejected).
+
+    For a caller that already holds the mask (the pipeline also feeds it to the fast path).
+    """
     if state.order == "reject_first":
         cleaned, rejected = tukey_push(state.reject, x, valid)
         y = ma_push(state.average, cleaned, valid)
     else:
         averaged = ma_push(state.average, x, valid)
         y, rejected = tukey_push(state.reject, averaged, valid)
-    return state, y, rejected
+    return y, rejected
 
 
 class StreamingFilter:
@@ -151,6 +159,12 @@ class StreamingFilter:
         if x.shape != (self.n_channels,):
             raise FrameError(f"StreamingFilter.step: frame shape {x.shape}: expected ({self.n_channels},)")
         self.state, y, self.last_rejected = filter_step(self.state, x)
+        return y
+
+    def push(self, x: FloatArray, valid: BoolArray | None) -> FloatArray:
+        """:meth:`step` for a float64 frame of shape (n_channels,) already checked by the caller, with
+        its mask ``split_valid(x)`` (None: every sample finite). The per-frame hot path: no checks."""
+        y, self.last_rejected = filter_push(self.state, x, valid)
         return y
 
     def process_with_mask(self, chunk: FloatArray) -> tuple[FloatArray, BoolArray]:

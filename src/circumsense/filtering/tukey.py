@@ -37,7 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from circumsense.errors import ConfigError
-from circumsense.filtering.ring import push, split_valid
+from circumsense.filtering.ring import any_true, push, split_valid
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
@@ -232,7 +232,11 @@ def tukey_push(state: TukeyState, x: FloatArray,
         rejected &= state.count >= MIN_SAMPLES_FOR_FENCES
     if valid is not None:
         rejected &= valid
-    if state.replacement == "median":
+    if not any_true(rejected):  # the common frame: a copy is cheaper than np.where at a few channels
+        y = x.copy()
+        if state.replacement == "hold":
+            state.last = y if valid is None else np.where(valid, y, state.last)
+    elif state.replacement == "median":
         y = np.where(rejected, median, x)
     else:
         y = np.where(rejected, state.last, x)

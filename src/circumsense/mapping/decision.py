@@ -130,7 +130,7 @@ class ZoneDecider:
         any_unknown = any_true(unknown)
         if not any_unknown and not self._holding and all_true(escalate):  # the common frame
             np.copyto(cur, entry)
-            self.zone = _ZONE_BY_RANK[entry]
+            self.zone = _ZONE_BY_RANK.take(entry)  # take: cheaper than fancy indexing at a few units
             return self.zone
         held = (s >= self._thr_w_hi).view(np.int8) + (s >= self._thr_i_hi).view(np.int8)
         releasing = ~escalate & (held < cur)

@@ -20,13 +20,17 @@ from dataclasses import dataclass
 import numpy as np
 
 from circumsense.config import Config
-from circumsense.filtering.ring import all_true
+from circumsense.filtering.ring import SMALL, any_true
 from circumsense.mapping.zones import worst_zone, zones_from_gaps
 from circumsense.messages import FloatArray, IntArray, MapUpdate, Ranges, RangeStatus, Zone
 
 # Plain ints on the hot path: IntEnum attribute access costs more than the arithmetic.
 _UNKNOWN = int(Zone.UNKNOWN)
 _INVALID, _IN_RANGE, _CONTACT = int(RangeStatus.INVALID), int(RangeStatus.IN_RANGE), int(RangeStatus.CONTACT)
+
+#: Indexed by RangeStatus: True where the status places no obstacle point (invalid, out of range).
+_UNSEEN_BY_STATUS = np.ones(max(RangeStatus) + 1, dtype=bool)
+_UNSEEN_BY_STATUS[[_IN_RANGE, _CONTACT]] = False
 
 _REASON_INVALID = "invalid reading"
 _REASON_STALE = "stale: no fresh reading"
@@ -113,11 +117,14 @@ class ObstacleMap:
         :meth:`update` is this plus the plain threshold zones.
         """
         status = ranges.status
-        self.last_valid_t_s[status != _INVALID] = t_s
-        seen = (status == _IN_RANGE) | (status == _CONTACT)
+        if self.n_units <= SMALL and _INVALID not in status.tolist():  # a list test beats a mask at a few units
+            self.last_valid_t_s.fill(t_s)
+        else:
+            self.last_valid_t_s[status != _INVALID] = t_s
+        unseen = _UNSEEN_BY_STATUS.take(status)  # one lookup instead of two comparisons and an or
         p_obstacle = p_world_sensor_mm + ranges.gap_mm[:, None] * o_world_sensor
-        if not all_true(seen):
-            p_obstacle[~seen] = np.nan
+        if any_true(unseen):
+            p_obstacle[unseen] = np.nan
         # Every unit takes a slot each frame (NaN where it saw nothing): a fixed-size write, no indexing.
         self._remember(t_s, p_obstacle, ranges.gap_mm)
         return p_obstacle
