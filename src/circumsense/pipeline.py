@@ -137,8 +137,9 @@ class Pipeline:
         fast = median_push(self.fast, raw, valid)
         unhealthy = self.health.check(frame.t_s, frame.seq, raw, fast, all_finite=valid is None)
         q = frame.cable_lengths_mm
-        if q.shape == (self.n_cables,) and math.isfinite(sum(q.tolist())):  # NaN and inf propagate through the sum
-            T_world_disk = self.robot.T_world_disk(q, self.ring_disks)
+        # NaN and inf propagate through the sum; the checked list goes straight to the kinematics
+        if q.shape == (self.n_cables,) and math.isfinite(sum(q_list := q.astype(float, copy=False).tolist())):
+            T_world_disk = self.robot.T_world_disk_from_list(q_list, self.ring_disks)
             p_world_sensor, o_world_sensor = self.layout.rays_world(T_world_disk)
         else:
             # Actuation unknown: the gaps (and so the zones) still stand, but no pose can be claimed,

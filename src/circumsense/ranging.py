@@ -91,4 +91,4 @@ class Ranger:
             status[far] = _OUT_OF_RANGE
         if not math.isfinite(sum(filtered_counts.tolist())):
             status[np.isnan(filtered_counts)] = _INVALID
-        return Ranges(t_s=t_s, filtered_counts=filtered_counts, gap_mm=gap, status=status)
+        return Ranges(t_s, filtered_counts, gap, status)  # positional: cheaper to build, same fields

@@ -123,8 +123,9 @@ def gap_from_reading_in_band(reading: FloatArray, params: LogisticParams) -> Flo
     each unit's valid band first (which lies inside that interval) and calls this.
     Outside the interval the result is NaN (with numpy's warning), never silently finite.
     """
-    return np.asarray(params.d0_mm - np.log(params.v_max / (reading - params.epsilon) - 1.0) / params.k_per_mm,
-                      dtype=np.float64)
+    # no np.asarray wrapper: the expression is already a float64 array, and the wrapper costs a call
+    gap: FloatArray = params.d0_mm - np.log(params.v_max / (reading - params.epsilon) - 1.0) / params.k_per_mm
+    return gap
 
 
 def slope_from_gap(gap_mm: ArrayLike, params: LogisticParams) -> FloatArray:

@@ -21,7 +21,7 @@ leaves the window is gone within one more window.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -63,6 +63,11 @@ class MovingAverageState:
     all_full: bool
     total: FloatArray
     steps_since_recompute: int = 0
+    #: ``window`` as a 0-d float64 array (derived): dividing by it is cheaper than by a Python int.
+    window_f: FloatArray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        self.window_f = np.array(float(self.window))
 
     @property
     def n_channels(self) -> int:
@@ -156,7 +161,7 @@ def ma_push(state: MovingAverageState, x: FloatArray, valid: BoolArray | None) -
         state.total = state.buffer.sum(axis=1)
         state.steps_since_recompute = 0
     if state.all_full:
-        y = state.total / state.window
+        y = state.total / state.window_f
     else:
         if valid is None:
             np.minimum(state.count + 1, state.window, out=state.count)

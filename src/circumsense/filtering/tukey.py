@@ -30,7 +30,7 @@ offline ``np.percentile`` reference in the tests matches bit for bit on integer 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Literal
 
 import numpy as np
@@ -85,6 +85,11 @@ class TukeyState:
     last: FloatArray
     weights: FloatArray
     weights_t: FloatArray
+    #: ``k · iqr_floor`` as a 0-d float64 array (derived): cheaper in a ufunc than a Python float.
+    k_floor: FloatArray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        self.k_floor = np.array(self.k * self.iqr_floor)
 
     @property
     def n_channels(self) -> int:
@@ -225,7 +230,8 @@ def tukey_push(state: TukeyState, x: FloatArray,
     else:
         median, mid, k_iqr, half_iqr = np.matmul(sorted_rows[:, None, :], state.weights[state.count])[:, 0, :].T
     # x < Q1 - k·max(IQR, floor)  or  x > Q3 + k·max(IQR, floor), written around the fences' midpoint
-    threshold = np.maximum(k_iqr, state.k * state.iqr_floor)
+    # In place on the fresh matmul rows; the floor as a float64 scalar array costs less than a Python float.
+    threshold = np.maximum(k_iqr, state.k_floor, out=k_iqr)
     threshold += half_iqr
     rejected = np.abs(x - mid) > threshold  # NaN (missing) samples compare False
     if not state.all_full:

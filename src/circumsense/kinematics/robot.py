@@ -252,6 +252,13 @@ class Robot:
         seg, frac, kmax = self._resolve(disks)
         return self._poses(self._lengths(cable_lengths_mm), seg, frac, kmax)
 
+    def T_world_disk_from_list(self, cable_lengths_mm: list[float],
+                               disks: Sequence[tuple[int, int]]) -> FloatArray:
+        """:meth:`T_world_disk` for lengths the caller has already checked: a list of
+        ``n_cables_total`` finite floats, mm (the pipeline tests them once per frame)."""
+        seg, frac, kmax = self._resolve(disks)
+        return self._poses(cable_lengths_mm, seg, frac, kmax)
+
     def all_disk_poses(self, cable_lengths_mm: ArrayLike) -> FloatArray:
         """World poses of disks 1 … η of every segment, segment by segment, shape (n_disks_total, 4, 4)."""
         disks = [(k, g) for k, s in enumerate(self.segments) for g in range(1, s.n_disks + 1)]

@@ -142,6 +142,7 @@ class SensorLayout:
         local[3, :n] = 1.0
         local[:3, n:] = self.o_disk_sensor.T
         object.__setattr__(self, "_local_h", local)
+        object.__setattr__(self, "_T_shape", (len(self.rings), 4, 4))  # checked every frame: precomputed
 
     @classmethod
     def from_rings(cls, rings: tuple[tuple[int, int, RingGeometry], ...]) -> SensorLayout:
@@ -185,11 +186,11 @@ class SensorLayout:
             Unit vectors; units ordered ring by ring.
         """
         T = np.asarray(T_world_disk, dtype=float)
-        if T.shape != (self.n_rings, 4, 4):
+        if T.shape != self._T_shape:  # type: ignore[attr-defined]
             raise KinematicsError(f"T_world_disk has shape {T.shape}: expected ({self.n_rings}, 4, 4)")
-        if self.n_rings == 1:  # the paper's case: one small matmul, no gather
-            world = (T[0, :3, :] @ self._local_h).T  # type: ignore[attr-defined]
-            n = self.n_units
+        if T.shape[0] == 1:  # the paper's case: one small matmul (np.dot: a thinner wrapper), no gather
+            world = np.dot(T[0, :3, :], self._local_h).T  # type: ignore[attr-defined]
+            n = world.shape[0] // 2
             return world[:n], world[n:]
         Tu = T[self.ring_of_unit]
         R = Tu[:, :3, :3]
