@@ -91,11 +91,14 @@ def median_push(state: RunningMedianState, x: FloatArray, valid: BoolArray | Non
     """:func:`median_step`'s body given the validity mask (None: all valid). Returns (n_channels,)."""
     state.head = push(state.buffer, state.head, x, valid)
     m = state.window
+    # A full sort of the few samples (copy + in-place sort) costs less than np.partition's wrapper;
+    # the middle order statistics are the same values either way.
+    ordered = state.buffer.copy()
+    ordered.sort(axis=1)
     if m % 2 == 1:
-        y = np.partition(state.buffer, m // 2, axis=1)[:, m // 2] if m > 1 else state.buffer[:, 0].copy()
+        y = ordered[:, m // 2]
     else:
-        part = np.partition(state.buffer, (m // 2 - 1, m // 2), axis=1)
-        y = 0.5 * (part[:, m // 2 - 1] + part[:, m // 2])
+        y = 0.5 * (ordered[:, m // 2 - 1] + ordered[:, m // 2])
     if not state.all_full:
         if valid is None:
             np.minimum(state.count + 1, m, out=state.count)

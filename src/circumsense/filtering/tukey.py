@@ -224,9 +224,11 @@ def tukey_step(state: TukeyState, x: FloatArray) -> tuple[TukeyState, FloatArray
 def tukey_push(state: TukeyState, x: FloatArray,
                valid: BoolArray | None) -> tuple[FloatArray, BoolArray]:
     """:func:`tukey_step`'s body, given the validity mask (None: all valid). Returns (y, rejected)."""
-    sorted_rows = np.sort(state.buffer, axis=1)
+    # copy + in-place sort and np.dot: the same operations as np.sort and @ with thinner wrappers
+    sorted_rows = state.buffer.copy()
+    sorted_rows.sort(axis=1)
     if state.all_full:  # (4, W) @ (W, n): each statistic a contiguous row
-        median, mid, k_iqr, half_iqr = state.weights_t[state.window] @ sorted_rows.T
+        median, mid, k_iqr, half_iqr = np.dot(state.weights_t[state.window], sorted_rows.T)
     else:
         median, mid, k_iqr, half_iqr = np.matmul(sorted_rows[:, None, :], state.weights[state.count])[:, 0, :].T
     # x < Q1 - k·max(IQR, floor)  or  x > Q3 + k·max(IQR, floor), written around the fences' midpoint
