@@ -52,6 +52,9 @@ log = logging.getLogger("circumsense.health")
 
 BoolArray = np.ndarray
 
+#: 0.0 as a 0-d float64 array: a ufunc takes it without the per-call conversion of a Python float.
+_ZERO = np.array(0.0)
+
 
 class LinkStatus(Protocol):
     """What the health monitor reads from a link report (``circumsense.io.serial_source.LinkHealth``)."""
@@ -194,7 +197,7 @@ class HealthMonitor:
         # per-call overhead, not the arithmetic, is the cost, and the answer is almost always no.
         step = raw_counts - prev
         abs_step = np.abs(step)  # NaN where either sample is missing
-        np.copyto(self._last_change, frame, where=abs_step > 0.0)  # NaN compares False
+        np.copyto(self._last_change, frame, where=abs_step > _ZERO)  # NaN compares False
         stuck_any = frame - min(self._last_change.tolist()) >= h.stuck_samples - 1
         if all_finite is None:
             all_finite = math.isfinite(sum(raw_counts.tolist()))  # NaN and inf propagate through the sum
@@ -210,7 +213,13 @@ class HealthMonitor:
         # Screen first: a fast reading inside every unit's band (with a margin covering the rounding
         # of the exact test) cannot fail it, so the exact per-unit test runs only near a band edge.
         band: BoolArray | None = None
-        if finite_min(fast_counts) < self._band_screen_lo or finite_max(fast_counts) > self._band_screen_hi:
+        if self.n_units <= SMALL:  # one list for both ends
+            fast_list = [v for v in fast_counts.tolist() if v == v]
+            near_edge = bool(fast_list) and (min(fast_list) < self._band_screen_lo
+                                             or max(fast_list) > self._band_screen_hi)
+        else:
+            near_edge = finite_min(fast_counts) < self._band_screen_lo or finite_max(fast_counts) > self._band_screen_hi
+        if near_edge:
             band = np.abs(fast_counts - self._band_mid) > self._band_half  # NaN: False
             band_any = any_true(band)
         else:

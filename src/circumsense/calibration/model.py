@@ -116,6 +116,10 @@ def gap_from_reading(reading: ArrayLike, params: LogisticParams) -> FloatArray:
     return np.asarray(params.d0_mm - ratio / params.k_per_mm, dtype=np.float64)
 
 
+#: 1.0 as a 0-d float64 array: a ufunc takes it without the per-call conversion of a Python float.
+_ONE = np.array(1.0)
+
+
 def gap_from_reading_in_band(reading: FloatArray, params: LogisticParams) -> FloatArray:
     """:func:`gap_from_reading` for readings already inside ``(epsilon, epsilon + v_max)``.
 
@@ -124,7 +128,7 @@ def gap_from_reading_in_band(reading: FloatArray, params: LogisticParams) -> Flo
     Outside the interval the result is NaN (with numpy's warning), never silently finite.
     """
     # no np.asarray wrapper: the expression is already a float64 array, and the wrapper costs a call
-    gap: FloatArray = params.d0_mm - np.log(params.v_max / (reading - params.epsilon) - 1.0) / params.k_per_mm
+    gap: FloatArray = params.d0_mm - np.log(params.v_max / (reading - params.epsilon) - _ONE) / params.k_per_mm
     return gap
 
 

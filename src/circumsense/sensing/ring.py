@@ -142,6 +142,7 @@ class SensorLayout:
         local[3, :n] = 1.0
         local[:3, n:] = self.o_disk_sensor.T
         object.__setattr__(self, "_local_h", local)
+        object.__setattr__(self, "_local_h_t", np.ascontiguousarray(local.T))  # (2n, 4): row-major rays out
         object.__setattr__(self, "_T_shape", (len(self.rings), 4, 4))  # checked every frame: precomputed
 
     @classmethod
@@ -189,7 +190,8 @@ class SensorLayout:
         if T.shape != self._T_shape:  # type: ignore[attr-defined]
             raise KinematicsError(f"T_world_disk has shape {T.shape}: expected ({self.n_rings}, 4, 4)")
         if T.shape[0] == 1:  # the paper's case: one small matmul (np.dot: a thinner wrapper), no gather
-            world = np.dot(T[0, :3, :], self._local_h).T  # type: ignore[attr-defined]
+            # (2n, 4) @ (4, 3): rows come out contiguous, which the per-unit arithmetic downstream prefers
+            world = np.dot(self._local_h_t, T[0, :3, :].T)  # type: ignore[attr-defined]
             n = world.shape[0] // 2
             return world[:n], world[n:]
         Tu = T[self.ring_of_unit]
