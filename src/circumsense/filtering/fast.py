@@ -25,7 +25,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from circumsense.errors import ConfigError
-from circumsense.filtering.ring import push, split_valid
+from circumsense.filtering.ring import int_min, push, split_valid
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
@@ -104,7 +104,7 @@ def median_push(state: RunningMedianState, x: FloatArray, valid: BoolArray | Non
             np.minimum(state.count + 1, m, out=state.count)
         else:
             state.count[valid] = np.minimum(state.count[valid] + 1, m)
-        state.all_full = bool(state.count.min() == m)
+        state.all_full = int_min(state.count) == m
         y[state.count < m] = np.nan
     if valid is not None:
         y[~valid] = np.nan

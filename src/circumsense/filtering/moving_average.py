@@ -27,7 +27,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from circumsense.errors import ConfigError
-from circumsense.filtering.ring import push, split_valid
+from circumsense.filtering.ring import int_min, push, split_valid
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
@@ -167,9 +167,13 @@ def ma_push(state: MovingAverageState, x: FloatArray, valid: BoolArray | None) -
             np.minimum(state.count + 1, state.window, out=state.count)
         else:
             state.count[valid] = np.minimum(state.count[valid] + 1, state.window)
-        state.all_full = bool(state.count.min() == state.window)
-        with np.errstate(invalid="ignore", divide="ignore"):
+        fewest = int_min(state.count)
+        state.all_full = fewest == state.window
+        if fewest > 0:  # np.errstate costs more than the division: only when a window is empty (0 / 0 = NaN)
             y = state.total / state.count
+        else:
+            with np.errstate(invalid="ignore", divide="ignore"):
+                y = state.total / state.count
     if valid is not None:
         y[~valid] = np.nan
     return y

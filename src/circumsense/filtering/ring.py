@@ -83,3 +83,10 @@ def finite_min(x: FloatArray) -> float:
         vals = [v for v in x.tolist() if v == v]
         return min(vals) if vals else float("inf")
     return float(np.fmin.reduce(x, initial=np.inf))
+
+
+def int_min(x: NDArray[np.intp]) -> int:
+    """Smallest entry of a non-empty 1-D integer array (the filters' fill counts), fast for a few units."""
+    if x.shape[0] <= SMALL:
+        return min(x.tolist())
+    return int(x.min())

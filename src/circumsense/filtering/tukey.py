@@ -37,7 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from circumsense.errors import ConfigError
-from circumsense.filtering.ring import any_true, push, split_valid
+from circumsense.filtering.ring import any_true, int_min, push, split_valid
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.intp]
@@ -255,7 +255,7 @@ def tukey_push(state: TukeyState, x: FloatArray,
             np.minimum(state.count + 1, state.window, out=state.count)
         else:
             state.count[valid] = np.minimum(state.count[valid] + 1, state.window)
-        state.all_full = bool(state.count.min() == state.window)
+        state.all_full = int_min(state.count) == state.window
     if valid is not None:
         y[~valid] = np.nan
     return y, rejected
