@@ -32,7 +32,7 @@ import numpy as np
 
 from circumsense.calibration import Calibration, reading_from_gap
 from circumsense.config import ZoneConfig
-from circumsense.filtering.ring import all_true, any_true
+from circumsense.filtering.ring import SMALL, all_true, any_true
 from circumsense.messages import FloatArray, IntArray, Zone
 
 _UNKNOWN, _SAFE, _WARNING, _INTRUSION = (int(z) for z in (Zone.UNKNOWN, Zone.SAFE, Zone.WARNING, Zone.INTRUSION))
@@ -97,6 +97,7 @@ class ZoneDecider:
         self._cur = np.full(n, -1.0)
         self._release_run = np.zeros(n, dtype=np.int64)
         self._holding = False  # any release counter running
+        self._small = n <= SMALL
 
     def decide(self, filtered_counts: FloatArray, fast_counts: FloatArray, unknown: np.ndarray,
                unhealthy: np.ndarray | None) -> IntArray:
@@ -144,8 +145,11 @@ class ZoneDecider:
             new[unknown] = -1.0 if unhealthy is None else np.where(unhealthy[unknown], _RANK_UNKNOWN, -1.0)
             run[unknown] = 0
         zone = _ZONE_BY_RANK[np.maximum(new, 0.0).astype(np.intp)]
-        zone[new == _RANK_UNKNOWN] = _UNKNOWN
-        zone[unknown] = _UNKNOWN
+        # Each fix-up only when it can change something (a list test is cheap at a few units).
+        if not self._small or _RANK_UNKNOWN in new.tolist():
+            zone[new == _RANK_UNKNOWN] = _UNKNOWN
+        if any_unknown:
+            zone[unknown] = _UNKNOWN
         self._release_run = run
         self._holding = any_true(run > 0)
         self._cur = new
