@@ -72,6 +72,11 @@ class LogHistogram:
         return min(self.lo * 10 ** (i / self.scale), self.max)
 
 
+def _hist_ms(h: LogHistogram) -> dict[str, float]:
+    return {"p50": 1000 * h.percentile(50), "p99": 1000 * h.percentile(99), "max": 1000 * h.max,
+            "mean": 1000 * h.total / max(h.n, 1)}
+
+
 @dataclass
 class ZoneEvent:
     unit: str
@@ -133,7 +138,10 @@ class Evaluator:
         self.n_err = np.zeros(n, dtype=np.int64)
         self.err_edges_mm = np.linspace(-2.0, 2.0, 401)
         self.err_hist = np.zeros((n, 400), dtype=np.int64)
-        self.compute = LogHistogram()
+        self.compute = LogHistogram()  # steady state: after the filters' windows have filled
+        self.compute_all = LogHistogram()  # every frame, warm-up included
+        f = self.config.filter
+        self.warmup_frames = max(f.ma_window, f.iqr_window, f.fast_window)
         self.frames = 0
         self.first_t_s: float | None = None
         self.last_t_s = 0.0
@@ -176,7 +184,9 @@ class Evaluator:
             self.first_t_s = t
         self.frames += 1
         self.last_t_s = t
-        self.compute.add(update.compute_s)
+        self.compute_all.add(update.compute_s)
+        if self.frames > self.warmup_frames:
+            self.compute.add(update.compute_s)
         ref = true_gap_mm if mocap_gap_mm is None else mocap_gap_mm
         ok = (update.status == RangeStatus.IN_RANGE) & np.isfinite(ref)
         if ok.any():
@@ -258,10 +268,9 @@ class Evaluator:
                         "bias_mm": float(self.sum_err.sum() / n) if n else None,
                         "compared_against": "simulated motion capture (180 Hz, ±0.1 mm) at the frame time, "
                                             "frames where the unit reports in_range"},
-            "frame_compute_ms": {"p50": 1000 * self.compute.percentile(50),
-                                 "p99": 1000 * self.compute.percentile(99),
-                                 "max": 1000 * self.compute.max,
-                                 "mean": 1000 * self.compute.total / max(self.compute.n, 1)},
+            "frame_compute_ms": {**_hist_ms(self.compute),
+                                 "excludes_first_frames": self.warmup_frames,
+                                 "all_frames": _hist_ms(self.compute_all)},
             "intrusion_latency_ms": _stats(self.latencies_ms("intrusion")),
             "warning_latency_ms": _stats(self.latencies_ms("warning")),
             "intrusions": {"true": len(intr), "detected": sum(e.detected_t_s is not None for e in intr),

@@ -72,7 +72,8 @@ def run(args: argparse.Namespace) -> int:
           f"false intrusion onsets: {s['false_intrusion_onsets']}")
     if lat["n"]:
         print(f"intrusion latency: p50 {lat['p50']:.1f} ms, p95 {lat['p95']:.1f} ms (paper: 185 ± 22 ms)")
-    print(f"pipeline compute per frame: p50 {fc['p50']:.3f} ms, p99 {fc['p99']:.3f} ms")
+    print(f"pipeline compute per frame: p50 {fc['p50']:.3f} ms, p99 {fc['p99']:.3f} ms after the filters' "
+          f"{fc['excludes_first_frames']}-frame warm-up (all frames: p99 {fc['all_frames']['p99']:.3f} ms)")
     print("wrote " + ", ".join(str(p) for p in result.files.values()))
     sys.stdout.flush()
     return 0

@@ -137,14 +137,15 @@ class ZoneDecider:
         releasing = ~escalate & (held < cur)
         run = np.where(releasing, self._release_run + 1, 0)
         release_now = releasing & (run >= self.cfg.release_samples)
-        new = np.where(escalate, entry, np.where(release_now, held, cur)).astype(np.float64)
+        new = np.where(escalate, entry, np.where(release_now, held, cur))  # float64: cur is float64
         run[release_now] = 0
         if any_unknown:
             # After a failed health check the way out goes through the dwell; after a mere missing
             # sample (the filters skip it) the next valid sample is taken as it is.
             new[unknown] = -1.0 if unhealthy is None else np.where(unhealthy[unknown], _RANK_UNKNOWN, -1.0)
             run[unknown] = 0
-        zone = _ZONE_BY_RANK[np.maximum(new, 0.0).astype(np.intp)]
+        # Ranks -1 (nothing held) and 1.5 (unknown, fixed up below) truncate into 0..2; take clips.
+        zone = _ZONE_BY_RANK.take(new.astype(np.intp), mode="clip")
         # Each fix-up only when it can change something (a list test is cheap at a few units).
         if not self._small or _RANK_UNKNOWN in new.tolist():
             zone[new == _RANK_UNKNOWN] = _UNKNOWN
