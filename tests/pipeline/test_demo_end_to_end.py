@@ -38,7 +38,10 @@ def test_every_intrusion_detected_and_no_false_alarm(demo) -> None:
     assert s["intrusions"]["missed"] == 0
     assert s["false_intrusion_onsets"] == 0
     lat = s["intrusion_latency_ms"]
-    assert lat["n"] == s["intrusions"]["true"] and 0 <= lat["p50"] <= lat["p95"]
+    assert lat["n"] == s["intrusions"]["true"]
+    # Simulated time, so deterministic: the fast path may fire within a frame before the interpolated
+    # true crossing (noise, calibration bias), never much earlier; p95 within SPEC §8's 40 ms.
+    assert -10.0 <= lat["p50"] <= lat["p95"] <= 40.0
 
 
 def test_each_approach_is_warning_then_intrusion(demo) -> None:
