@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import sys
 from collections.abc import Sequence
 
@@ -40,6 +41,8 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    # Library warnings (a port that will not open, a unit turning unknown) reach the user as one line each.
+    logging.basicConfig(level=logging.WARNING, format="circumsense: %(message)s")
     if getattr(args, "func", None) is None:
         parser.print_help()
         return 0 if args.command is None else 2

@@ -228,6 +228,7 @@ class SerialSource:
         self._resync_base = 0
         self._channel_mismatch_logged = False
         self.last_error: str = ""
+        self._logged_open_error: str | None = None
         self._thread = threading.Thread(target=self._run, name=f"circumsense-serial[{url}]", daemon=True)
         self._thread.start()
         self._opened.wait(open_timeout_s)
@@ -334,6 +335,10 @@ class SerialSource:
                         log.error("serial: cannot open %s: %s", self.url, self.last_error)
                         self._stop.set()
                         break
+                    if self.last_error != self._logged_open_error:  # say it once, not at every retry
+                        log.warning("serial: cannot open %s: %s; retrying until it appears", self.url,
+                                    self.last_error)
+                        self._logged_open_error = self.last_error
                     self._stop.wait(backoff_s)
                     backoff_s = min(backoff_s * 2.0, 2.0)
                     continue
