@@ -36,9 +36,9 @@ from circumsense.messages import FloatArray, MapUpdate, RangeStatus, RawFrame, Z
 
 
 class LogHistogram:
-    """Percentiles of a positive quantity in bounded memory (log-spaced bins, ~2 % resolution)."""
+    """Percentiles of a positive quantity in bounded memory (log-spaced bins, 0.23 % resolution)."""
 
-    def __init__(self, lo: float = 1e-7, hi: float = 10.0, bins_per_decade: int = 100) -> None:
+    def __init__(self, lo: float = 1e-7, hi: float = 10.0, bins_per_decade: int = 1000) -> None:
         self.lo, self.hi = lo, hi
         self.n_bins = math.ceil(math.log10(hi / lo) * bins_per_decade)
         self.scale = bins_per_decade
