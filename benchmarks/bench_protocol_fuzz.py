@@ -13,13 +13,18 @@
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
 from circumsense.io.protocol import AutoDecoder, FrameDecoder, encode_frame
 
-KINDS = ("flip", "insert", "delete", "truncate", "garbage_head")
+# The same damage routine as the fuzz test (tests/io/stream_damage.py): one definition of "intact".
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "io"))
+from stream_damage import MUTATIONS as KINDS
+from stream_damage import damage
 
 
 def throughput(n_frames: int, n_ch: int, decoder: type) -> float:
@@ -45,43 +50,9 @@ def damaged(rng: np.random.Generator) -> tuple[list[bytes], bytes, list[bool]]:
         encode_frame((seq0 + i) & 0xFFFF, (t0 + 10_000 * i) & 0xFFFFFFFF, rng.integers(0, 1024, n_ch))
         for i in range(count)
     ]
-    data = bytearray(b"".join(frames))
-    owner = [i for i, f in enumerate(frames) for _ in f]
-    touched = [False] * count
-    for _ in range(int(rng.integers(1, 4))):
-        if not data:
-            break
-        kind = KINDS[int(rng.integers(len(KINDS)))]
-        pos = int(rng.integers(len(data)))
-        if kind == "flip":
-            data[pos] ^= 1 << int(rng.integers(8))
-            if owner[pos] >= 0:
-                touched[owner[pos]] = True
-        elif kind == "insert":
-            junk = rng.integers(0, 256, int(rng.integers(1, 21))).astype(np.uint8).tobytes()
-            if pos > 0 and owner[pos - 1] >= 0 and owner[pos - 1] == owner[pos]:
-                touched[owner[pos]] = True
-            data[pos:pos] = junk
-            owner[pos:pos] = [-1] * len(junk)
-        elif kind in ("delete", "truncate"):
-            end = min(pos + int(rng.integers(1, 21)), len(data)) if kind == "delete" else len(data)
-            # deleting [pos, end) gives the same bytes as deleting any shift of it across equal
-            # bytes, so every frame under one of those shifts counts as touched
-            lo, hi = pos, end
-            while lo > 0 and data[lo - 1] == data[end - 1 - (pos - lo)]:
-                lo -= 1
-            while hi < len(data) and data[hi] == data[pos + (hi - end)]:
-                hi += 1
-            for o in owner[lo:hi]:
-                if o >= 0:
-                    touched[o] = True
-            del data[pos:end]
-            del owner[pos:end]
-        else:
-            junk = rng.integers(0, 256, int(rng.integers(1, 41))).astype(np.uint8).tobytes()
-            data[0:0] = junk
-            owner[0:0] = [-1] * len(junk)
-    return frames, bytes(data), [not t for t in touched]
+    kinds = [KINDS[int(rng.integers(len(KINDS)))] for _ in range(int(rng.integers(1, 4)))]
+    data, intact = damage(rng, frames, kinds)
+    return frames, data, intact
 
 
 def key(f: object) -> tuple:
