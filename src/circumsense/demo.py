@@ -28,6 +28,7 @@ from circumsense import __version__
 from circumsense.calibration import Calibration, fit_calibration, write_points_csv
 from circumsense.config import Config
 from circumsense.evaluation import Evaluator
+from circumsense.io.protocol import FrameDecoder, encode_frame
 from circumsense.messages import FloatArray, MapUpdate, RawFrame
 from circumsense.pipeline import Pipeline
 from circumsense.sim.scenario import demo_scenario
@@ -90,13 +91,9 @@ class WireLoop:
     """
 
     def __init__(self, n_channels: int) -> None:
-        from circumsense.io.protocol import FrameDecoder
-
         self.decoder = FrameDecoder(expected_channels=n_channels)
 
     def carry(self, frame: RawFrame) -> RawFrame:
-        from circumsense.io.protocol import encode_frame
-
         device_us = frame.device_t_us if frame.device_t_us is not None else round(frame.t_s * 1e6)
         wire = encode_frame(frame.seq & 0xFFFF, device_us & 0xFFFFFFFF, frame.readings_counts)
         (decoded,) = self.decoder.feed(wire)

@@ -85,6 +85,7 @@ def run_session(source: Source, pipeline: Any, *, seconds: float | None = None,
     t0 = time.monotonic()
     last_status = -math.inf
     last_update: MapUpdate | None = None
+    set_link = getattr(pipeline, "set_link_health", None)
     try:
         while True:
             now = time.monotonic()
@@ -93,9 +94,9 @@ def run_session(source: Source, pipeline: Any, *, seconds: float | None = None,
             if should_stop is not None and should_stop():
                 break
             frame = source.read(0.02)
-            set_link = getattr(pipeline, "set_link_health", None)
+            health = source.health()
             if set_link is not None:  # CRC errors and a closed port are only seen through the link's health
-                set_link(source.health())
+                set_link(health)
             if frame is None:
                 if getattr(source, "exhausted", False):  # a replay that has ended
                     break
@@ -117,7 +118,6 @@ def run_session(source: Source, pipeline: Any, *, seconds: float | None = None,
                                 stats.truths += 1
             if printer is not None and last_update is not None and now - last_status >= printer.every_s:
                 last_status = now
-                health = source.health()
                 printer.update(last_update, extra=link_text(health), now=now,
                                fps=getattr(health, "frames_per_s", None))
     finally:
