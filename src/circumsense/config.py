@@ -15,7 +15,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from circumsense.errors import ConfigError
+from circumsense.errors import ConfigError, read_user_file
 
 DEFAULT_CONFIG_NAME = "default.toml"
 
@@ -379,12 +379,7 @@ def load_config(path: str | Path | None = None) -> Config:
     else:
         p = Path(path)
         file, base = str(p), p.parent
-        try:
-            text = p.read_text(encoding="utf-8")
-        except FileNotFoundError:
-            raise ConfigError(f"{p}: no such configuration file") from None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise ConfigError(f"{p}: cannot read the configuration file ({exc})") from None
+        text = read_user_file(p, "configuration", ConfigError)
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:

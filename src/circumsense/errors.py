@@ -7,6 +7,8 @@ exception: it is data (``Zone.UNKNOWN``).
 
 from __future__ import annotations
 
+from pathlib import Path
+
 
 class CircumsenseError(Exception):
     """Base of every error circumsense raises on purpose."""
@@ -34,3 +36,19 @@ class RecordingError(CircumsenseError, ValueError):
 
 class ViewerError(CircumsenseError, RuntimeError):
     """The optional live viewer (rerun) is not installed or could not be started."""
+
+
+def read_user_file(path: str | Path, what: str, error: type[CircumsenseError], *,
+                   encoding: str = "utf-8") -> str:
+    """The text of a file the user named, or ``error`` with one line that names it.
+
+    ``what`` completes "no such ... file" / "cannot read the ... file", e.g.
+    ``"configuration"`` or ``"calibration points"``.
+    """
+    p = Path(path)
+    try:
+        return p.read_text(encoding=encoding)
+    except FileNotFoundError:
+        raise error(f"{p}: no such {what} file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise error(f"{p}: cannot read the {what} file ({exc})") from None

@@ -27,7 +27,7 @@ from numpy.typing import ArrayLike
 from circumsense import __version__
 from circumsense.calibration.fit import DEFAULT_MAX_SIGMA_MM, MODELS, UnitCalibration, ValidBand, fit_unit
 from circumsense.calibration.model import PARAM_NAMES, FloatArray, LogisticParams
-from circumsense.errors import CalibrationError
+from circumsense.errors import CalibrationError, read_user_file
 
 FORMAT = "circumsense.calibration"
 VERSION = 1
@@ -317,12 +317,7 @@ def load_calibration(path: str | Path) -> Calibration:
         its path, e.g. ``units[2].params.k_per_mm``).
     """
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise CalibrationError(f"{p}: no such calibration file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CalibrationError(f"{p}: cannot read the calibration file ({exc})") from None
+    text = read_user_file(p, "calibration", CalibrationError)
     try:
         obj = json.loads(text)
     except json.JSONDecodeError as exc:

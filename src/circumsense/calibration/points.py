@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from circumsense.calibration.model import FloatArray
-from circumsense.errors import CalibrationError
+from circumsense.errors import CalibrationError, read_user_file
 
 DISTANCE_COLUMN = "distance_mm"
 #: Fewest rows a points file must have (the smallest model needs 4 distances).
@@ -52,12 +52,7 @@ def read_points_csv(path: str | Path) -> tuple[FloatArray, FloatArray, tuple[str
         fewer than 4 rows.
     """
     p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise CalibrationError(f"{p}: no such calibration points file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise CalibrationError(f"{p}: cannot read the calibration points file ({exc})") from None
+    text = read_user_file(p, "calibration points", CalibrationError, encoding="utf-8-sig")  # a BOM from Excel
     rows = [(i + 1, r) for i, r in enumerate(csv.reader(text.splitlines()))
             if r and any(c.strip() for c in r) and not r[0].lstrip().startswith("#")]
     if not rows:
