@@ -72,6 +72,12 @@ class RawFrame:
         concatenated segment by segment, mm.
     device_t_us : int or None
         Device clock at sampling, µs, when the source has one.
+    probe_counts : ndarray, shape (n_channels,), or None
+        The same channels converted a second time with the ADC pin's internal
+        pull-up enabled (the firmware's liveness probe, wire protocol v2), counts.
+        A live analog input shifts by a known divider; a frozen or shorted one
+        does not (``circumsense.health``). None when the source has no probe
+        (protocol v1, CSV lines).
     """
 
     t_s: float
@@ -79,6 +85,7 @@ class RawFrame:
     readings_counts: FloatArray
     cable_lengths_mm: FloatArray
     device_t_us: int | None = None
+    probe_counts: FloatArray | None = None
 
 
 @dataclass(frozen=True, slots=True)
