@@ -99,3 +99,33 @@ def test_bad_parameters() -> None:
     with pytest.raises(ConfigError, match="gains has 2 units"):
         Electronics(ElectronicsParams(), 3, 100.0, np.random.default_rng(0),
                     gains=UnitGains(np.ones(2), np.zeros(2)))
+
+
+def test_the_probe_adds_the_pull_up_divider_and_leaves_the_readings_alone() -> None:
+    """Pull-up probe: V_probe = (V + 5 V r)/(1 + r), r = 1.2 kOhm / R_pu, under the same soft cap; its
+    conversion shares the drift, not the white noise. Adding it changed none of the reading's draws."""
+    p = ElectronicsParams(spike_rate=0.0)
+    relative = np.tile(np.array([0.0, 0.2, 0.5, 0.9]), (4000, 1))
+    plain = Electronics(p, 4, 100.0, np.random.default_rng(7)).sample_block(relative)
+    elec = Electronics(p, 4, 100.0, np.random.default_rng(7), probe_rng=np.random.default_rng(8))
+    counts, probe = elec.sample_block_with_probe(relative)
+    np.testing.assert_array_equal(counts, plain)
+    assert elec.pullup_ohm is not None
+    assert ((elec.pullup_ohm >= 20e3) & (elec.pullup_ohm <= 50e3)).all()
+    r = p.load_ohm / elec.pullup_ohm
+    v_lin = elec.gains.peak_v * relative[0] + elec.gains.dark_v
+    expected = p.saturation_v * (np.tanh((v_lin + 5.0 * r) / (1 + r) / p.saturation_v)
+                                 - np.tanh(v_lin / p.saturation_v)) * p.counts_per_v
+    shift = (probe - counts).mean(axis=0)
+    np.testing.assert_allclose(shift, expected, atol=0.15)
+    assert (expected[relative[0] < 0.6] > 8.0).all()  # conclusive where the readings are low
+    # only the fast noise differs between the two conversions: var(probe - reading) ~ 2 x white + rounding
+    assert 1.8 < float((probe - counts).var(axis=0).mean()) < 2.6
+    one = Electronics(p, 4, 100.0, np.random.default_rng(7), probe_rng=np.random.default_rng(8))
+    c1, p1 = one.sample_with_probe(relative[0])
+    assert c1.tolist() == plain[0].tolist() and p1.shape == (4,)
+
+
+def test_without_a_probe_stream_there_is_no_probe() -> None:
+    with pytest.raises(ConfigError, match="probe_rng"):
+        Electronics(ElectronicsParams(), 2, 100.0, np.random.default_rng(0)).sample_with_probe(np.zeros(2))

@@ -10,6 +10,18 @@ with noise ``n = white + drift + spikes`` in counts: white Gaussian, a
 one-pole (AR(1)) low-pass Gaussian drift below ``drift_cutoff_hz``, and rare
 spikes of random sign. Layout: time series are ``(n_samples, n_units)``.
 
+The firmware's liveness probe (wire protocol v2) converts each channel a second
+time with the ATmega328P's internal pull-up of the pin enabled. The output node is
+the phototransistor (a current source) into the load resistor ``R_L`` to ground, so
+the pull-up ``R_pu`` (datasheet 20-50 kΩ, drawn per unit) adds a divider before the
+same soft cap::
+
+    V_probe = V_sat tanh( (V_lin + V_ref r) / (1 + r) / V_sat ),   r = R_L / R_pu
+
+i.e. a shift of ``(V_ref - V) r / (1 + r)``, 8-34 counts below ~3.3 V. The probe
+conversion shares the slow drift of the reading (it is taken ~100 µs later) and has
+its own white noise and spikes.
+
 All randomness comes from the ``numpy.random.Generator`` passed in: the same
 seed gives the same units and the same noise stream.
 """
@@ -74,6 +86,11 @@ class ElectronicsParams:
     led_warmup_k, led_warmup_tau_s : float
         LED junction warm-up ``ΔT(t) = led_warmup_k (1 - exp(-t / τ))`` after
         power-on, K and s (0 K: no drift, the default).
+    load_ohm : float
+        Phototransistor load resistor, Ω (SPEC §7: 1.2 kΩ), for the pull-up probe.
+    pullup_ohm_min, pullup_ohm_max : float
+        Range of the AVR pin's internal pull-up, Ω, drawn uniformly per unit
+        (ATmega328P datasheet R_PU: 20-50 kΩ).
     """
 
     v_ref_v: float = 5.0
@@ -99,6 +116,9 @@ class ElectronicsParams:
     led_tempco_per_k: float = -0.004
     led_warmup_k: float = 0.0
     led_warmup_tau_s: float = 60.0
+    load_ohm: float = 1200.0
+    pullup_ohm_min: float = 20_000.0
+    pullup_ohm_max: float = 50_000.0
 
     def __post_init__(self) -> None:
         checks = {
@@ -121,6 +141,8 @@ class ElectronicsParams:
             "led_tempco_per_k": abs(self.led_tempco_per_k) < 0.1,
             "led_warmup_k": self.led_warmup_k >= 0,
             "led_warmup_tau_s": self.led_warmup_tau_s > 0,
+            "load_ohm": self.load_ohm > 0,
+            "pullup_ohm_min": 0 < self.pullup_ohm_min <= self.pullup_ohm_max,
         }
         for name, ok in checks.items():
             if not ok:
@@ -180,6 +202,14 @@ class UnitGains:
         return int(self.peak_v.shape[0])
 
 
+def linear_volts_from_response(relative: FloatArray, gains: UnitGains, params: ElectronicsParams,
+                               t_s: float | FloatArray | None = None) -> FloatArray:
+    """Output voltage before the soft cap, V, shape (..., n_units) (see :func:`volts_from_response`)."""
+    if t_s is None:
+        return gains.peak_v * relative + gains.dark_v + params.ambient_v
+    return gains.peak_v * params.led_gain_at(t_s) * relative + gains.dark_v + params.ambient_at(t_s)
+
+
 def volts_from_response(relative: FloatArray, gains: UnitGains, params: ElectronicsParams,
                         t_s: float | FloatArray | None = None) -> FloatArray:
     """Noise-free output voltage, V, of units seeing ``relative`` response, shape (..., n_units).
@@ -187,11 +217,14 @@ def volts_from_response(relative: FloatArray, gains: UnitGains, params: Electron
     ``t_s`` (scalar, or shape (n_samples, 1) for a block) sets the ambient flicker
     phase and the LED warm-up; None: steady ambient, cold LED.
     """
-    if t_s is None:
-        v_lin = gains.peak_v * relative + gains.dark_v + params.ambient_v
-    else:
-        v_lin = gains.peak_v * params.led_gain_at(t_s) * relative + gains.dark_v + params.ambient_at(t_s)
+    v_lin = linear_volts_from_response(relative, gains, params, t_s)
     return params.saturation_v * np.tanh(v_lin / params.saturation_v)
+
+
+def probe_volts(v_lin: FloatArray, pullup_ohm: FloatArray, params: ElectronicsParams) -> FloatArray:
+    """Noise-free output with the pin's pull-up on, V, from the uncapped output ``v_lin`` (module docstring)."""
+    r = params.load_ohm / pullup_ohm
+    return params.saturation_v * np.tanh((v_lin + params.v_ref_v * r) / (1.0 + r) / params.saturation_v)
 
 
 def counts_from_volts(volts: FloatArray, noise_counts: FloatArray, params: ElectronicsParams) -> FloatArray:
@@ -216,6 +249,7 @@ class NoiseProcess:
     block: int = 256
     _drift: FloatArray = field(init=False, repr=False)
     _buffer: FloatArray = field(init=False, repr=False)
+    _drift_buffer: FloatArray = field(init=False, repr=False)
     _pos: int = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -224,6 +258,7 @@ class NoiseProcess:
         # Start the drift in its stationary distribution, so no warm-up transient.
         self._drift = math.sqrt(self.params.drift_var_counts2) * self.rng.standard_normal(self.n_units)
         self._buffer = np.empty((0, self.n_units))
+        self._drift_buffer = self._buffer
         self._pos = 0
 
     @property
@@ -233,6 +268,10 @@ class NoiseProcess:
 
     def next(self, n_samples: int) -> FloatArray:
         """The next ``n_samples`` noise samples, counts, shape (n_samples, n_units)."""
+        return self.next_parts(n_samples)[0]
+
+    def next_parts(self, n_samples: int) -> tuple[FloatArray, FloatArray]:
+        """Like :meth:`next` (the same draws), with the slow drift part alone as a second array."""
         p, n, rng = self.params, self.n_units, self.rng
         white = math.sqrt(p.white_var_counts2) * rng.standard_normal((n_samples, n))
         a = self.drift_pole
@@ -247,16 +286,29 @@ class NoiseProcess:
         hit = rng.random((n_samples, n)) < p.spike_rate
         mag = rng.uniform(p.spike_min_counts, p.spike_max_counts, (n_samples, n))
         sign = np.where(rng.random((n_samples, n)) < 0.5, -1.0, 1.0)
-        return white + drift + np.where(hit, sign * mag, 0.0)
+        return white + drift + np.where(hit, sign * mag, 0.0), drift
 
     def next_one(self) -> FloatArray:
         """The next single noise sample, counts, shape (n_units,)."""
+        return self.next_one_parts()[0]
+
+    def next_one_parts(self) -> tuple[FloatArray, FloatArray]:
+        """The next single noise sample and its drift part, counts, shape (n_units,) each."""
         if self._pos >= self._buffer.shape[0]:
-            self._buffer = self.next(self.block)
+            self._buffer, self._drift_buffer = self.next_parts(self.block)
             self._pos = 0
-        row = self._buffer[self._pos]
-        self._pos += 1
-        return row
+        k = self._pos
+        self._pos = k + 1
+        return self._buffer[k], self._drift_buffer[k]
+
+
+def fast_noise(params: ElectronicsParams, shape: tuple[int, ...], rng: np.random.Generator) -> FloatArray:
+    """White noise plus spikes, counts (the noise of one conversion without the slow drift)."""
+    white = math.sqrt(params.white_var_counts2) * rng.standard_normal(shape)
+    hit = rng.random(shape) < params.spike_rate
+    mag = rng.uniform(params.spike_min_counts, params.spike_max_counts, shape)
+    sign = np.where(rng.random(shape) < 0.5, -1.0, 1.0)
+    return white + np.where(hit, sign * mag, 0.0)
 
 
 class Electronics:
@@ -273,15 +325,23 @@ class Electronics:
     gains : UnitGains, optional
         Use these units instead of drawing new ones (e.g. the stage calibrates
         the very units the live simulation uses).
+    probe_rng : numpy.random.Generator, optional
+        Source of the units' pull-up resistances and of the probe conversions'
+        own noise; None: no probe (:meth:`sample_with_probe` refuses). A separate
+        stream, so adding the probe changed none of the other draws.
     """
 
     def __init__(self, params: ElectronicsParams, n_units: int, fs_hz: float, rng: np.random.Generator,
-                 gains: UnitGains | None = None) -> None:
+                 gains: UnitGains | None = None, probe_rng: np.random.Generator | None = None) -> None:
         if gains is not None and gains.n_units != n_units:
             raise ConfigError(f"Electronics: gains has {gains.n_units} units, expected n_units = {n_units}")
         self.params = params
         self.gains = gains if gains is not None else UnitGains.draw(params, n_units, rng)
         self.noise = NoiseProcess(params, n_units, fs_hz, rng)
+        self.probe_rng = probe_rng
+        self.pullup_ohm: FloatArray | None = None
+        if probe_rng is not None:
+            self.pullup_ohm = probe_rng.uniform(params.pullup_ohm_min, params.pullup_ohm_max, n_units)
 
     def sample(self, relative: FloatArray, t_s: float | None = None) -> FloatArray:
         """One sample of every unit, counts, shape (n_units,), from responses of shape (n_units,).
@@ -290,6 +350,34 @@ class Electronics:
         """
         volts = volts_from_response(relative, self.gains, self.params, t_s)
         return counts_from_volts(volts, self.noise.next_one(), self.params)
+
+    def sample_with_probe(self, relative: FloatArray, t_s: float | None = None) -> tuple[FloatArray, FloatArray]:
+        """One sample and its pull-up probe conversion, counts, shape (n_units,) each.
+
+        The reading is the one :meth:`sample` would give (the same noise stream).
+        """
+        rng, pullup = self._probe()
+        p = self.params
+        v_lin = linear_volts_from_response(relative, self.gains, p, t_s)
+        noise, drift = self.noise.next_one_parts()
+        counts = counts_from_volts(p.saturation_v * np.tanh(v_lin / p.saturation_v), noise, p)
+        probe = counts_from_volts(probe_volts(v_lin, pullup, p), drift + fast_noise(p, drift.shape, rng), p)
+        return counts, probe
+
+    def sample_block_with_probe(self, relative: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Consecutive samples and their probes, counts, shape (n_samples, n_units) each."""
+        rng, pullup = self._probe()
+        p = self.params
+        v_lin = linear_volts_from_response(np.asarray(relative, dtype=np.float64), self.gains, p)
+        noise, drift = self.noise.next_parts(v_lin.shape[0])
+        counts = counts_from_volts(p.saturation_v * np.tanh(v_lin / p.saturation_v), noise, p)
+        probe = counts_from_volts(probe_volts(v_lin, pullup, p), drift + fast_noise(p, drift.shape, rng), p)
+        return counts, probe
+
+    def _probe(self) -> tuple[np.random.Generator, FloatArray]:
+        if self.probe_rng is None or self.pullup_ohm is None:
+            raise ConfigError("Electronics: built without probe_rng, so it has no pull-up probe")
+        return self.probe_rng, self.pullup_ohm
 
     def sample_block(self, relative: FloatArray) -> FloatArray:
         """Consecutive samples, counts, shape (n_samples, n_units), from responses of that shape."""

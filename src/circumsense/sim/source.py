@@ -107,6 +107,9 @@ class SimSource:
         Motion-capture stream in :class:`Truth`; None switches it off (faster).
     t0_s : float
         Time of frame 0, s.
+    probe : bool
+        Fill ``RawFrame.probe_counts`` with the firmware's pull-up probe conversion
+        (protocol v2, the firmware's default); False: frames as protocol v1 sends them.
 
     Examples
     --------
@@ -123,7 +126,7 @@ class SimSource:
 
     def __init__(self, config: Config, world: World, motion: Motion, seed: int,
                  response: SensorResponse | None = None, electronics: ElectronicsParams | None = None,
-                 mocap: MocapParams | None = DEFAULT_MOCAP, t0_s: float = 0.0) -> None:
+                 mocap: MocapParams | None = DEFAULT_MOCAP, t0_s: float = 0.0, probe: bool = True) -> None:
         if motion.robot.n_cables_total != config.n_cables_total:
             raise ConfigError(f"SimSource: motion.robot has {motion.robot.n_cables_total} cables, "
                               f"config {config.source} has {config.n_cables_total}")
@@ -135,12 +138,15 @@ class SimSource:
         self.electronics_params = electronics if electronics is not None else ElectronicsParams()
         self.mocap_params = mocap
         self.seed = seed
-        # spawn(6)[:5] equals spawn(5): the jitter stream was added without changing the others.
-        ss_gains, ss_noise, ss_encoder, ss_mocap, self._ss_spare, ss_jitter = np.random.SeedSequence(seed).spawn(6)
+        # spawn(7)[:5] equals spawn(5): the jitter and probe streams were added without changing the others.
+        (ss_gains, ss_noise, ss_encoder, ss_mocap, self._ss_spare, ss_jitter,
+         ss_probe) = np.random.SeedSequence(seed).spawn(7)
         n_units = self.layout.n_units
         gains = UnitGains.draw(self.electronics_params, n_units, np.random.default_rng(ss_gains))
+        self.probe = probe
         self.electronics = Electronics(self.electronics_params, n_units, config.rate_hz,
-                                       np.random.default_rng(ss_noise), gains=gains)
+                                       np.random.default_rng(ss_noise), gains=gains,
+                                       probe_rng=np.random.default_rng(ss_probe))
         self._rng_encoder = np.random.default_rng(ss_encoder)
         self._rng_mocap = np.random.default_rng(ss_mocap)
         self._rng_jitter = np.random.default_rng(ss_jitter)
@@ -204,7 +210,13 @@ class SimSource:
         relative = self.response(gap, cos_inc, albedo)
         if self._crosstalk is not None:
             relative = self._crosstalk @ relative
-        counts = self.electronics.sample(relative, t_sample)
+        probe: FloatArray | None = None
+        if self.probe:
+            counts, probe_units = self.electronics.sample_with_probe(relative, t_sample)
+            probe = np.zeros(self._n_channels)  # a channel no unit reads: a grounded pin
+            probe[self._channels] = probe_units
+        else:
+            counts = self.electronics.sample(relative, t_sample)
         readings = np.zeros(self._n_channels)
         readings[self._channels] = counts
         known_q = self.motion.known_cable_lengths(q, self._rng_encoder)
@@ -219,7 +231,7 @@ class SimSource:
             self._last_gap = gap
         self.seq = seq + 1
         frame = RawFrame(t_s=t, seq=seq, readings_counts=readings, cable_lengths_mm=known_q,
-                         device_t_us=round(t * 1e6))
+                         device_t_us=round(t * 1e6), probe_counts=probe)
         truth = Truth(t_s=t, gap_mm=gap, cos_incidence=cos_inc, albedo=albedo, cable_lengths_mm=q,
                       T_world_disk=T, p_world_sensor_mm=p, o_world_sensor=o,
                       mocap_t_s=mocap_t, mocap_gap_mm=mocap_gap)
