@@ -92,7 +92,8 @@ class HealthConfig:
     enabled: bool = True
     rail_low_counts: float = 0.0  #: a reading <= this is at the low rail (disconnected input, dead unit)
     rail_high_counts: float = 1023.0  #: a reading >= this is at the high rail (saturated ADC)
-    rail_samples: int = 3  #: consecutive samples at a rail before the unit is flagged
+    rail_samples: int = 3  #: consecutive samples at the low rail before the unit is flagged
+    rail_high_samples: int = 1  #: ... at the high rail (above the output's cap: never a healthy reading)
     stuck_samples: int = 20  #: consecutive bit-identical readings before the unit is flagged stuck
     band_margin_frac: float = 0.25  #: beyond the calibrated peak / below the dark level by this share of the band
     jump_counts: float = 60.0  #: a sample-to-sample change this large ...
@@ -100,6 +101,9 @@ class HealthConfig:
     jump_hold_s: float = 1.0  #: longest a jump keeps its units unknown unless readings return to the old level
     max_frames_lost: int = 0  #: a sequence gap losing more frames than this flags the link
     link_recover_frames: int = 5  #: consecutive good frames after a link fault before trusting it again
+    probe_max_counts: float = 450.0  #: the pull-up probe is conclusive at readings up to this (shift >= ~9 counts)
+    probe_silent_counts: float = 1.0  #: |probe - reading| <= this: the input did not respond to the pull-up
+    probe_frames: int = 3  #: consecutive unresponsive frames flag the unit (a frozen one: the first frame)
 
 
 @dataclass(frozen=True)
@@ -345,6 +349,7 @@ def _health_from(file: str, doc: dict[str, Any]) -> HealthConfig:
         rail_low_counts=hr.number("rail_low_counts", hd.rail_low_counts),
         rail_high_counts=hr.number("rail_high_counts", hd.rail_high_counts),
         rail_samples=hr.integer("rail_samples", hd.rail_samples, minimum=1, maximum=100_000),
+        rail_high_samples=hr.integer("rail_high_samples", hd.rail_high_samples, minimum=1, maximum=100_000),
         stuck_samples=hr.integer("stuck_samples", hd.stuck_samples, minimum=2, maximum=100_000),
         band_margin_frac=hr.number("band_margin_frac", hd.band_margin_frac, minimum=0.0),
         jump_counts=hr.number("jump_counts", hd.jump_counts, minimum=0.0, strict_min=True),
@@ -353,6 +358,9 @@ def _health_from(file: str, doc: dict[str, Any]) -> HealthConfig:
         max_frames_lost=hr.integer("max_frames_lost", hd.max_frames_lost, minimum=0),
         link_recover_frames=hr.integer("link_recover_frames", hd.link_recover_frames, minimum=1,
                                        maximum=100_000),
+        probe_max_counts=hr.number("probe_max_counts", hd.probe_max_counts, minimum=0.0),
+        probe_silent_counts=hr.number("probe_silent_counts", hd.probe_silent_counts, minimum=0.0),
+        probe_frames=hr.integer("probe_frames", hd.probe_frames, minimum=1, maximum=100_000),
     )
     hr.check_unknown()
     if health.rail_high_counts <= health.rail_low_counts:

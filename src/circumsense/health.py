@@ -6,15 +6,32 @@ stamp and sequence number only (no wall clock), so a replay reproduces them bit 
 
 Per unit (``h`` = :class:`~circumsense.config.HealthConfig`):
 
-- **rail**: the raw reading at or beyond ``h.rail_low_counts`` / ``h.rail_high_counts`` for
-  ``h.rail_samples`` consecutive samples (a dead unit or broken wire reads 0; a saturated ADC
-  1023; one clipped spike is a single sample);
-- **stuck**: ``h.stuck_samples`` bit-identical raw readings in a row. With ~1 count of white noise
-  a healthy unit repeats a value n times with probability ≈ (2π σ²)^(-(n-1)/2) / √n, 3e-9 per
-  sample for n = 20 at σ² = 1.07 counts²: stuck detection is a trade between false flags and
-  delay, and 20 samples is 200 ms at 100 Hz (20 ms at 1 kHz). Only a unit whose reading has
-  changed at least once is checked (a *freeze* of a live unit): a noise-free synthetic input is
-  constant from the start, and so is a unit stuck since power-on, which this check cannot tell apart;
+- **rail**: the raw reading at or below ``h.rail_low_counts`` for ``h.rail_samples`` consecutive
+  samples (a dead unit or a grounded input reads 0; so does a healthy dark unit hit by a negative
+  spike, for one sample), or at or above ``h.rail_high_counts`` for ``h.rail_high_samples`` (1):
+  the output caps near Vcc - 0.3 V, so full scale is never a healthy reading;
+- **stuck, by the pull-up probe** (frames that carry ``probe_counts``, wire protocol v2): the
+  firmware converts each channel a second time with the pin's internal pull-up on, which lifts a
+  live input by the divider of its 1.2 kΩ load against the 20-50 kΩ pull-up, ≥ ~9 counts at
+  readings up to ``h.probe_max_counts``. There, a unit is stuck when
+
+  * its reading, its probe and its previous reading are bit-identical (or there is no previous
+    reading: a unit stuck from power-on), or its reading sits at the low rail with a probe that did
+    not lift it: a frozen conversion or a grounded input, flagged on the very first such frame. A
+    healthy unit gets there only if a spike of just the right size hits the probe *and* its reading
+    repeats: ~1e-5 per frame with the SPEC's 0.2 % spikes (benchmarks/bench_latency.py counts
+    them), a one-frame UNKNOWN; or
+  * ``|probe - reading| <= h.probe_silent_counts`` for ``h.probe_frames`` frames in a row: an input
+    held by a stiff source (a short to a supply), whose reading may still carry ADC noise;
+
+- **stuck, by repetition** (the fallback where there is no probe -- protocol v1, CSV -- or it is
+  not conclusive): ``h.stuck_samples`` bit-identical raw readings in a row. With ~1 count of white
+  noise a healthy unit repeats a value n times with probability ≈ (2π σ²)^(-(n-1)/2) / √n, 3e-9 per
+  sample for n = 20 at σ² = 1.07 counts²: a trade between false flags and delay, and 20 samples is
+  200 ms at 100 Hz (20 ms at 1 kHz). Only a unit whose reading has changed at least once is checked
+  (a *freeze* of a live unit): a noise-free synthetic input is constant from the start, and so is a
+  unit stuck since power-on, which only the probe can tell apart. It also runs beside the probe: a
+  reading that stops varying while its probe still moves is a fault of the firmware, not the input;
 - **band**: the running median (fast path) beyond the calibrated peak, or below the dark level,
   by more than ``h.band_margin_frac`` of the calibrated band -- more (or less) light than any
   surface the unit was calibrated on can give;
@@ -104,6 +121,14 @@ class HealthMonitor:
         self._ring_min = [min(h.jump_min_units, r.n_units) if r.n_units >= 2 else 0 for r in config.rings]
         self._prev_raw = np.full(n, np.nan)
         self._rail_run = np.zeros(n, dtype=np.int64)
+        self._rail_high = np.zeros(n, dtype=bool)
+        # Per unit: consecutive frames without a response to the pull-up probe, and whether this frame's
+        # reading = probe = previous reading (or a grounded input); lists at a few units, arrays beyond.
+        self._probe_run: list[int] | np.ndarray = [0] * n
+        self._probe_frozen: list[bool] | np.ndarray = [False] * n
+        self._probe_bad = np.zeros(n, dtype=bool)
+        self._probe_running = False  # some unit's run of unresponsive frames is > 0
+        self._probe_any = False
         # Frame number of each unit's last change; "never" is far in the future, so a unit whose
         # reading has never changed is never called stuck.
         self._last_change = np.full(n, 2**62, dtype=np.int64)
@@ -165,7 +190,7 @@ class HealthMonitor:
 
     # --- per frame ----------------------------------------------------------------------------------
     def check(self, t_s: float, seq: int, raw_counts: FloatArray, fast_counts: FloatArray,
-              all_finite: bool | None = None) -> BoolArray:
+              all_finite: bool | None = None, probe_counts: FloatArray | None = None) -> BoolArray:
         """Run every check on one frame.
 
         Parameters
@@ -180,6 +205,9 @@ class HealthMonitor:
             The running median of the fast path, counts (NaN during warm-up or when missing).
         all_finite : bool, optional
             Whether every raw reading is finite, if the caller knows (it saves a test per frame).
+        probe_counts : ndarray, shape (n_units,), optional
+            The units' pull-up probe conversions, counts (``RawFrame.probe_counts``); None when the
+            source has no probe: the stuck check then falls back to repetition.
 
         Returns
         -------
@@ -199,6 +227,10 @@ class HealthMonitor:
         abs_step = np.abs(step)  # NaN where either sample is missing
         np.copyto(self._last_change, frame, where=abs_step > _ZERO)  # NaN compares False
         stuck_any = frame - min(self._last_change.tolist()) >= h.stuck_samples - 1
+        if probe_counts is not None:
+            self._probe(raw_counts, probe_counts, prev)
+        elif self._probe_any:
+            self._probe_none()
         if all_finite is None:
             all_finite = math.isfinite(sum(raw_counts.tolist()))  # NaN and inf propagate through the sum
         if all_finite and self.n_units <= SMALL:
@@ -207,7 +239,8 @@ class HealthMonitor:
         else:
             lo, hi = finite_min(raw_counts), finite_max(raw_counts)
         if lo <= h.rail_low_counts or hi >= h.rail_high_counts or self._rail_any:
-            at_rail = (raw_counts <= h.rail_low_counts) | (raw_counts >= h.rail_high_counts)
+            self._rail_high = raw_counts >= h.rail_high_counts
+            at_rail = (raw_counts <= h.rail_low_counts) | self._rail_high
             self._rail_run = np.where(at_rail, self._rail_run + 1, 0)
             self._rail_any = any_true(at_rail)
         # Screen first: a fast reading inside every unit's band (with a margin covering the rounding
@@ -230,13 +263,14 @@ class HealthMonitor:
             np.copyto(prev, raw_counts)
         else:
             np.copyto(prev, raw_counts, where=np.isfinite(raw_counts))
-        if not (stuck_any or self._rail_any or band_any or self._jump_any or link_reason or self._any_bad):
+        if not (stuck_any or self._rail_any or band_any or self._jump_any or link_reason or self._any_bad
+                or self._probe_any):
             self.unhealthy = self._none
             return self._none  # the common frame
         if band is None:
             band = self._none
-        rail = self._rail_run >= h.rail_samples
-        stuck = (frame - self._last_change) >= h.stuck_samples - 1
+        rail = (self._rail_run >= h.rail_samples) | (self._rail_high & (self._rail_run >= h.rail_high_samples))
+        stuck = ((frame - self._last_change) >= h.stuck_samples - 1) | self._probe_bad
         bad = rail | stuck | band | self._jump_active
         if link_reason:
             bad = np.ones(self.n_units, dtype=bool)
@@ -244,6 +278,52 @@ class HealthMonitor:
         self._any_bad = any_true(bad)
         self.unhealthy = bad
         return bad
+
+    def _probe(self, raw: FloatArray, probe: FloatArray, prev: FloatArray) -> None:
+        """The pull-up probe check (module docstring) on one frame; before ``prev`` takes this frame."""
+        h = self.h
+        top, silent, low, need = h.probe_max_counts, h.probe_silent_counts, h.rail_low_counts, h.probe_frames
+        if self.n_units > SMALL:  # vectorised; below, a list loop beats numpy's per-call overhead
+            shift = np.abs(probe - raw)
+            if not self._probe_running and not float(np.fmin.reduce(shift, initial=np.inf)) <= silent:
+                return  # the common frame: every input responded (NaN: no evidence, ignored)
+            quiet = (raw <= top) & (shift <= silent)  # NaN compares False: no evidence
+            runs_a = np.where(quiet, np.asarray(self._probe_run) + 1, 0)
+            frozen_a = quiet & (probe == raw) & ((raw == prev) | (raw <= low) | np.isnan(prev))
+            bad_a = frozen_a | (runs_a >= need)
+            self._probe_run, self._probe_frozen = runs_a, frozen_a
+            self._probe_running = any_true(quiet)
+            any_bad = any_true(bad_a)
+            if any_bad or self._probe_any:
+                self._probe_bad = bad_a
+            self._probe_any = any_bad
+            return
+        raw_list, probe_list = raw.tolist(), probe.tolist()
+        if not self._probe_running and all(abs(p - r) > silent for r, p in zip(raw_list, probe_list, strict=True)):
+            return  # the common frame (a NaN reading fails the test and takes the full loop)
+        runs, frozen = self._probe_run, self._probe_frozen
+        any_bad = False
+        for u, (r, p, q) in enumerate(zip(raw_list, probe_list, prev.tolist(), strict=True)):
+            if r <= top and abs(p - r) <= silent:  # NaN compares False: no evidence either way
+                runs[u] += 1
+                frozen[u] = p == r and (r == q or r <= low or q != q)  # q NaN: no reading before
+                any_bad |= frozen[u] or runs[u] >= need
+            else:
+                runs[u] = 0
+                frozen[u] = False
+        if any_bad:
+            self._probe_bad = np.array([f or k >= need for f, k in zip(frozen, runs, strict=True)])
+        elif self._probe_any:
+            self._probe_bad = self._none
+        self._probe_any = any_bad
+        self._probe_running = any(k > 0 for k in runs)
+
+    def _probe_none(self) -> None:
+        """A frame without probe readings: no probe evidence, its runs start again."""
+        self._probe_run = [0] * self.n_units
+        self._probe_frozen = [False] * self.n_units
+        self._probe_bad = self._none
+        self._probe_any = self._probe_running = False
 
     def _jumps(self, t_s: float, step: FloatArray, fast: FloatArray) -> None:
         h = self.h
@@ -282,7 +362,17 @@ class HealthMonitor:
             elif link_reason:
                 reason = link_reason
             elif rail[u]:
-                reason = (f"saturated: {h.rail_samples}+ samples at the ADC rail ({raw[u]:.0f} counts)")
+                n_rail = h.rail_high_samples if self._rail_high[u] else h.rail_samples
+                reason = (f"saturated: {n_rail}+ samples at the ADC rail ({raw[u]:.0f} counts)")
+            elif self._probe_frozen[u] and raw[u] <= h.rail_low_counts:
+                reason = (f"no signal: input held at {raw[u]:.0f} counts, the pull-up probe cannot lift it "
+                          "(shorted to ground?)")
+            elif self._probe_frozen[u]:
+                reason = (f"stuck: reading, pull-up probe and last reading all {raw[u]:.0f} counts "
+                          "(a frozen conversion)")
+            elif self._probe_bad[u]:
+                reason = (f"stuck: no response to the pull-up probe for {self._probe_run[u]} frames "
+                          f"({raw[u]:.0f} counts; a live input shifts by >= ~9)")
             elif stuck[u]:
                 reason = f"stuck: {frame - self._last_change[u] + 1} identical readings ({raw[u]:.0f} counts)"
             elif band[u]:

@@ -116,8 +116,10 @@ class Pipeline:
         ``health.link_recover_frames`` good frames in a row. Frame gaps are seen from ``RawFrame.seq``."""
         self.health.set_link_health(link)
 
-    def _unit_readings(self, frame: RawFrame) -> np.ndarray:
-        r = frame.readings_counts
+    def _unit_readings(self, frame: RawFrame, r: np.ndarray | None = None) -> np.ndarray:
+        """The units' readings from the frame's channels (or from ``r``, e.g. its probe readings)."""
+        if r is None:
+            r = frame.readings_counts
         if self._identity_channels and r.shape == (self.n_channels,):
             return np.array(r, dtype=np.float64)  # unit i is channel i: a plain copy, no gather
         if r.shape[0] >= self.n_channels:
@@ -135,7 +137,9 @@ class Pipeline:
         valid = split_valid(raw)  # one mask for the filter, the fast path and the health checks
         filtered = self.filter.push(raw, valid)
         fast = median_push(self.fast, raw, valid)
-        unhealthy = self.health.check(frame.t_s, frame.seq, raw, fast, all_finite=valid is None)
+        probe = None if frame.probe_counts is None else self._unit_readings(frame, frame.probe_counts)
+        unhealthy = self.health.check(frame.t_s, frame.seq, raw, fast, all_finite=valid is None,
+                                      probe_counts=probe)
         q = frame.cable_lengths_mm
         # NaN and inf propagate through the sum; the checked list goes straight to the kinematics
         if q.shape == (self.n_cables,) and math.isfinite(sum(q_list := q.astype(float, copy=False).tolist())):

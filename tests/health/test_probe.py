@@ -1,0 +1,144 @@
+"""The pull-up probe check (circumsense.health): a frozen, grounded or stiff input is UNKNOWN at once,
+a live one never, and frames without a probe fall back to counting identical readings."""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pytest
+
+from circumsense.calibration import LogisticParams, fit_calibration, reading_from_gap
+from circumsense.config import load_config
+from circumsense.health import HealthMonitor
+from circumsense.kinematics import Robot
+from circumsense.messages import RawFrame, Zone
+from circumsense.pipeline import Pipeline
+
+CONFIG = load_config()
+PARAMS = LogisticParams(v_max=900.0, k_per_mm=-2.2, d0_mm=1.6, epsilon=40.0)
+Q = Robot(CONFIG.segments).straight_cable_lengths()
+#: r / (1 + r) of the 1.2 kOhm load against the weakest pull-up the ATmega328P datasheet allows (50 kOhm)
+WEAKEST_DIVIDER = 1.2 / 51.2
+
+
+def _calibration():  # type: ignore[no-untyped-def]
+    d = np.linspace(0.6, 5.0, 60)
+    v = np.stack([reading_from_gap(d, PARAMS)] * 4, axis=1) + np.random.default_rng(0).normal(0, 0.3, (60, 4))
+    return fit_calibration(d, v, CONFIG.unit_names(), model="logistic4")
+
+
+def _live(n: int, gap_mm: float = 3.0, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Readings of four live units at ``gap_mm`` and their probes (weakest pull-up), with ~1 count noise."""
+    rng = np.random.default_rng(seed)
+    clean = reading_from_gap(np.full(4, gap_mm), PARAMS)
+    raw = np.round(clean + rng.normal(0, 1.07, (n, 4)))
+    probe = np.round(clean + WEAKEST_DIVIDER * (1023.0 - clean) + rng.normal(0, 1.07, (n, 4)))
+    return raw, probe
+
+
+def _run(raw: np.ndarray, probe: np.ndarray | None) -> list:  # type: ignore[type-arg]
+    pipe = Pipeline(CONFIG, _calibration())
+    return [pipe.step(RawFrame(t_s=k / 100, seq=k, readings_counts=raw[k], cable_lengths_mm=Q,
+                               probe_counts=None if probe is None else probe[k]))
+            for k in range(raw.shape[0])]
+
+
+def test_a_frozen_unit_is_unknown_from_its_first_frozen_frame_and_recovers(caplog: pytest.LogCaptureFixture) -> None:
+    raw, probe = _live(80)
+    raw[30:50, 0] = probe[30:50, 0] = raw[29, 0]  # every conversion returns the last reading
+    with caplog.at_level(logging.INFO, logger="circumsense.health"):
+        updates = _run(raw, probe)
+    z = np.array([u.zones for u in updates])
+    assert (z[20:30] == Zone.SAFE).all()
+    assert (z[30:50, 0] == Zone.UNKNOWN).all()  # not one SAFE frame during the fault
+    assert (z[30:50, 1:] == Zone.SAFE).all()  # the others are untouched
+    assert "frozen" in updates[30].reasons[0]
+    assert (z[60:, 0] == Zone.SAFE).all()
+    assert any("unit 0 recovered" in m for m in caplog.messages)
+
+
+def test_a_unit_stuck_since_power_on_is_never_safe() -> None:
+    """The repetition rule only watches units that once varied; the probe needs no history."""
+    raw, probe = _live(60)
+    raw[:, 2] = probe[:, 2] = 70.0
+    z = np.array([u.zones for u in _run(raw, probe)])
+    assert not (z[:, 2] == Zone.SAFE).any()
+    assert (z[30:, [0, 1, 3]] == Zone.SAFE).all()
+
+
+def test_a_stiff_input_with_adc_noise_is_unknown_after_probe_frames() -> None:
+    """Held by a stiff source, the input ignores its pull-up but still shows ±1 count of ADC noise, so
+    no two frames repeat: flagged after health.probe_frames = 3 unresponsive frames."""
+    raw, probe = _live(60)
+    raw[30:, 1] = 80.0 + np.arange(30) % 2  # 80, 81, 80, ...: never a repeat
+    probe[30:, 1] = raw[30:, 1] + np.tile([1.0, -1.0, 0.0], 10)
+    updates = _run(raw, probe)
+    need = CONFIG.health.probe_frames
+    assert updates[30 + need - 2].zones[1] == Zone.SAFE
+    assert updates[30 + need - 1].zones[1] == Zone.UNKNOWN
+    assert f"no response to the pull-up probe for {need} frames" in updates[30 + need - 1].reasons[1]
+    assert all(u.zones[1] != Zone.SAFE for u in updates[30 + need - 1:])
+
+
+def test_a_grounded_input_is_unknown_at_once_but_a_spike_clipped_to_zero_is_not() -> None:
+    raw, probe = _live(60, gap_mm=4.0)
+    raw[30:, 0] = probe[30:, 0] = 0.0  # shorted to ground: the pull-up cannot lift it
+    raw[35, 3] = 0.0  # one negative spike clipped at the rail; its probe still shows the pull-up
+    updates = _run(raw, probe)
+    assert updates[30].zones[0] == Zone.UNKNOWN and "no signal" in updates[30].reasons[0]
+    assert all(u.zones[3] == Zone.SAFE for u in updates[30:])
+
+
+def test_full_scale_is_unknown_on_its_first_sample() -> None:
+    raw, probe = _live(40)
+    raw[30, 2] = probe[30, 2] = 1023.0
+    updates = _run(raw, probe)
+    assert updates[29].zones[2] == Zone.SAFE
+    assert updates[30].zones[2] == Zone.UNKNOWN and "saturated" in updates[30].reasons[2]
+
+
+def test_near_the_output_cap_the_probe_is_no_evidence() -> None:
+    """Above health.probe_max_counts the pull-up's shift can shrink to a count: a quiet probe there
+    proves nothing, so only the repetition rule (20 identical readings) can flag the unit."""
+    cfg = CONFIG.health
+    mon = HealthMonitor(CONFIG, _calibration())
+    rng = np.random.default_rng(3)
+    flagged = []
+    for k in range(cfg.stuck_samples + 5):
+        raw = np.array([cfg.probe_max_counts + 100.0 + rng.integers(0, 3), 200.0 + k % 2, 201.0 - k % 2,
+                        150.0 + k % 3])
+        probe = raw + np.array([1.0, 20.0, 21.0, 23.0])  # unit 0: barely moved, as near the cap
+        flagged.append(bool(mon.check(k / 100, k, raw, raw, True, probe)[0]))
+    assert not any(flagged)
+
+
+def test_frames_without_a_probe_fall_back_to_counting_identical_readings() -> None:
+    raw, _ = _live(80)
+    raw[30:, 0] = raw[29, 0]
+    z = np.array([u.zones[0] for u in _run(raw, None)])
+    n = CONFIG.health.stuck_samples
+    first_unknown = 30 + int(np.argmax(z[30:] == Zone.UNKNOWN))
+    assert first_unknown == 29 + n - 1  # frame 29 is the first of n identical readings
+
+
+@pytest.mark.parametrize("gap_mm", [0.8, 1.8, 2.5, 4.0, 6.0])
+def test_a_live_unit_is_never_flagged_even_with_the_weakest_pull_up(gap_mm: float) -> None:
+    """Spike-free noise (~1 count), readings from near the probe's limit to dark, the datasheet's weakest
+    pull-up: no unit may be flagged in 20 000 frames. (Spikes make the frozen rule fire ~4 times per
+    unit-hour: benchmarks/bench_latency.py measures it.)"""
+    mon = HealthMonitor(CONFIG, _calibration())
+    raw, probe = _live(20_000, gap_mm=gap_mm, seed=int(gap_mm * 10))
+    keep = raw <= CONFIG.health.probe_max_counts
+    assert keep.all() or gap_mm < 1.0  # inside the probe's range (0.8 mm: above it, the probe is no evidence)
+    bad = 0
+    for k in range(raw.shape[0]):
+        bad += int(mon.check(k / 100, k, raw[k], raw[k], True, probe[k]).sum())
+    assert bad == 0
+
+
+def test_a_nan_probe_is_no_evidence_and_no_crash() -> None:
+    raw, probe = _live(40)
+    probe[10:, 1] = np.nan
+    z = np.array([u.zones for u in _run(raw, probe)])
+    assert (z[20:] == Zone.SAFE).all()
