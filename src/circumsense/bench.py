@@ -57,7 +57,10 @@ def run(config: Config, n_frames: int, label: str, target_ms: float) -> None:
                                 [s.length_mm for s in config.segments]])
         q = robot.cable_lengths_from_arcs(arcs)
         counts = np.round(reading_from_gap(gaps, PARAMS) + rng.normal(0, 1.2, config.n_channels))
-        update = pipe.step(RawFrame(t_s=t, seq=k, readings_counts=counts, cable_lengths_mm=q))
+        # the firmware's pull-up probe (protocol v2): the load's divider against ~35 kOhm lifts the input
+        probe = np.round(counts + 0.033 * (1023.0 - counts) + rng.normal(0, 1.2, config.n_channels))
+        update = pipe.step(RawFrame(t_s=t, seq=k, readings_counts=counts, cable_lengths_mm=q,
+                                    probe_counts=probe))
         compute[k] = update.compute_s
     warm = compute[n_frames // 10:]
     p50, p99, mx = (1e3 * np.percentile(warm, 50), 1e3 * np.percentile(warm, 99), 1e3 * warm.max())

@@ -22,7 +22,7 @@ calibrated on the simulated stage like ``circumsense demo``:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -104,6 +104,8 @@ class StaticRun:
     false_intrusion_onsets: int
     intrusion_frames: int
     unknown_frames: int
+    unknown_onsets: int = 0  #: times a unit turned unknown (false here: the scene and every unit are healthy)
+    unknown_reasons: dict[str, int] = field(default_factory=dict)  #: onsets by the reason's first word
 
 
 def run_static_scene(config: Config, duration_s: float, seed: int, block: int = 4096) -> StaticRun:
@@ -119,26 +121,39 @@ def run_static_scene(config: Config, duration_s: float, seed: int, block: int = 
     relative = source.response(gap, cos_inc, albedo)
     channels = np.asarray(config.unit_channels)
     total = round(duration_s * config.rate_hz)
-    onsets = intrusion = unknown = 0
+    onsets = intrusion = unknown = unknown_onsets = 0
+    reasons: dict[str, int] = {}
     was_in = np.zeros(n, dtype=bool)
+    was_unknown = np.zeros(n, dtype=bool)
+    warm_up = max(config.filter.ma_window, config.filter.iqr_window)  # frames before a unit reports
     seq = 0
-    readings = np.zeros(config.n_channels)
     while seq < total:
         m = min(block, total - seq)
-        counts = source.electronics.sample_block(np.tile(relative, (m, 1)))
+        counts, probes = source.electronics.sample_block_with_probe(np.tile(relative, (m, 1)))
         for k in range(m):
-            readings = readings.copy()
+            readings = np.zeros(config.n_channels)
             readings[channels] = counts[k]
+            probe = np.zeros(config.n_channels)
+            probe[channels] = probes[k]
             t = seq / config.rate_hz
-            u = pipe.step(RawFrame(t_s=t, seq=seq, readings_counts=readings, cable_lengths_mm=q))
+            u = pipe.step(RawFrame(t_s=t, seq=seq, readings_counts=readings, cable_lengths_mm=q,
+                                   probe_counts=probe))
             now_in = u.zones == Zone.INTRUSION
             onsets += int((now_in & ~was_in).sum())
             intrusion += int(now_in.sum())
-            unknown += int((u.zones == Zone.UNKNOWN).sum())
-            was_in = now_in
+            now_unknown = u.zones == Zone.UNKNOWN
+            unknown += int(now_unknown.sum())
+            onset = now_unknown & ~was_unknown
+            if seq >= warm_up and onset.any():
+                for unit in np.flatnonzero(onset).tolist():
+                    unknown_onsets += 1
+                    key = (u.reasons[unit] or "?").split(":")[0]
+                    reasons[key] = reasons.get(key, 0) + 1
+            was_in, was_unknown = now_in, now_unknown
             seq += 1
     return StaticRun(duration_s=duration_s, frames=total, false_intrusion_onsets=onsets,
-                     intrusion_frames=intrusion, unknown_frames=unknown)
+                     intrusion_frames=intrusion, unknown_frames=unknown, unknown_onsets=unknown_onsets,
+                     unknown_reasons=reasons)
 
 
 def _stats(values: list[float], n_events: int) -> dict[str, float | int | None]:
