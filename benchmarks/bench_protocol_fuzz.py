@@ -1,13 +1,15 @@
-"""Wire protocol v1 decoder: throughput and a large fuzz run (prints figures; no assertions on speed).
+"""Wire protocol decoder (v1 and v2): throughput and a large fuzz run (prints figures; no assertions on speed).
 
     python benchmarks/bench_protocol_fuzz.py [--cases 100000] [--seed 0]
 
-1. Throughput of FrameDecoder / AutoDecoder on clean streams (4 and 26 channels), fed in
-   4 KiB chunks as a serial reader would.
-2. Fuzz: ``--cases`` inputs, half pure random bytes, half valid streams damaged by bit flips,
-   insertions, deletions, truncation and leading garbage, fed in random chunks. Reports
-   crashes, frames yielded that were never sent intact (undetected corruption), intact
-   frames not recovered (resync failures) and the decoder's counters.
+1. Throughput of FrameDecoder / AutoDecoder on clean streams fed in 4 KiB chunks as a serial
+   reader would: v1 frames of 4 and 26 channels, v2 frames (readings and pull-up probes) of 4
+   and 13 channels.
+2. Fuzz: ``--cases`` inputs, half pure random bytes, half valid streams (v1 and v2 frames
+   mixed) damaged by bit flips, insertions, deletions, truncation and leading garbage, fed in
+   random chunks. Reports crashes, frames yielded that were never sent intact (undetected
+   corruption, probes included), intact frames not recovered (resync failures) and the
+   decoder's counters.
 """
 
 from __future__ import annotations
@@ -24,13 +26,15 @@ from circumsense.io.protocol import AutoDecoder, FrameDecoder, encode_frame
 # The same damage routine as the fuzz test (tests/io/stream_damage.py): one definition of "intact".
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "io"))
 from stream_damage import MUTATIONS as KINDS
-from stream_damage import damage
+from stream_damage import damage, random_frames
 
 
-def throughput(n_frames: int, n_ch: int, decoder: type) -> float:
+def throughput(n_frames: int, n_ch: int, decoder: type, probe: bool = False) -> float:
     rng = np.random.default_rng(1)
     readings = rng.integers(0, 1024, (n_frames, n_ch))
-    stream = b"".join(encode_frame(i & 0xFFFF, (i * 10_000) & 0xFFFFFFFF, readings[i]) for i in range(n_frames))
+    probes = rng.integers(0, 1024, (n_frames, n_ch)) if probe else [None] * n_frames
+    stream = b"".join(encode_frame(i & 0xFFFF, (i * 10_000) & 0xFFFFFFFF, readings[i], probes[i])
+                      for i in range(n_frames))
     dec = decoder()
     t0 = time.perf_counter()
     got = 0
@@ -45,18 +49,16 @@ def throughput(n_frames: int, n_ch: int, decoder: type) -> float:
 def damaged(rng: np.random.Generator) -> tuple[list[bytes], bytes, list[bool]]:
     n_ch = int(rng.integers(1, 9))
     count = int(rng.integers(2, 13))
-    seq0, t0 = int(rng.integers(0, 2**16)), int(rng.integers(0, 2**32))
-    frames = [
-        encode_frame((seq0 + i) & 0xFFFF, (t0 + 10_000 * i) & 0xFFFFFFFF, rng.integers(0, 1024, n_ch))
-        for i in range(count)
-    ]
+    frames = random_frames(rng, count, n_ch)
     kinds = [KINDS[int(rng.integers(len(KINDS)))] for _ in range(int(rng.integers(1, 4)))]
     data, intact = damage(rng, frames, kinds)
     return frames, data, intact
 
 
 def key(f: object) -> tuple:
-    return (f.seq, f.device_t_us, tuple(int(v) for v in f.readings_counts))  # type: ignore[attr-defined]
+    probe = f.probe_counts  # type: ignore[attr-defined]
+    return (f.seq, f.device_t_us, tuple(int(v) for v in f.readings_counts),  # type: ignore[attr-defined]
+            None if probe is None else tuple(int(v) for v in probe))
 
 
 def feed_random_chunks(dec: FrameDecoder, data: bytes, rng: np.random.Generator) -> list:
@@ -127,8 +129,11 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     for n_ch in (4, 26):
-        print(f"FrameDecoder, {n_ch:2d} ch: {throughput(200_000, n_ch, FrameDecoder):>9,.0f} frames/s")
-    print(f"AutoDecoder,   4 ch: {throughput(200_000, 4, AutoDecoder):>9,.0f} frames/s")
+        print(f"FrameDecoder, v1 {n_ch:2d} ch: {throughput(200_000, n_ch, FrameDecoder):>9,.0f} frames/s")
+    for n_ch in (4, 13):
+        print(f"FrameDecoder, v2 {n_ch:2d} ch: {throughput(200_000, n_ch, FrameDecoder, probe=True):>9,.0f} frames/s")
+    print(f"AutoDecoder,  v1  4 ch: {throughput(200_000, 4, AutoDecoder):>9,.0f} frames/s")
+    print(f"AutoDecoder,  v2  4 ch: {throughput(200_000, 4, AutoDecoder, probe=True):>9,.0f} frames/s")
     fuzz(args.cases, args.seed)
 
 

@@ -1,4 +1,4 @@
-"""Damage a stream of wire frames and know which frames survived: shared by the fuzz test and the benchmark."""
+"""Damage a stream of wire frames (v1, v2) and know which survived: shared by the fuzz test and the benchmark."""
 
 from __future__ import annotations
 
@@ -53,10 +53,14 @@ def damage(rng: np.random.Generator, frames: list[bytes], kinds: list[str]) -> t
     return bytes(data), [not t for t in touched]
 
 
-def random_frames(rng: np.random.Generator, count: int, n_ch: int) -> list[bytes]:
+def random_frames(rng: np.random.Generator, count: int, n_ch: int, v2_share: float = 0.5) -> list[bytes]:
+    """``count`` consecutive frames of ``n_ch`` random readings; each one, with probability
+    ``v2_share``, a protocol v2 frame with random probe readings (else v1), so the corpus mixes both."""
     seq0 = int(rng.integers(0, 2**16))
     t0 = int(rng.integers(0, 2**32))
-    return [
-        encode_frame((seq0 + i) & 0xFFFF, (t0 + 10_000 * i) & 0xFFFFFFFF, rng.integers(0, 1024, n_ch))
-        for i in range(count)
-    ]
+    frames = []
+    for i in range(count):
+        readings = rng.integers(0, 1024, n_ch)
+        probe = rng.integers(0, 1024, n_ch) if rng.random() < v2_share else None
+        frames.append(encode_frame((seq0 + i) & 0xFFFF, (t0 + 10_000 * i) & 0xFFFFFFFF, readings, probe))
+    return frames

@@ -1,4 +1,4 @@
-"""Wire protocol v1: CRC, encoding, the incremental decoders and their behaviour under corruption."""
+"""Wire protocol v1 and v2: CRC, encoding, the incremental decoders and their behaviour under corruption."""
 
 from __future__ import annotations
 
@@ -10,8 +10,12 @@ from stream_damage import MUTATIONS, damage, random_frames
 
 from circumsense.errors import FrameError
 from circumsense.io.protocol import (
+    KNOWN_VERSIONS,
     MAX_CHANNELS,
+    MAX_CHANNELS_BY_VERSION,
+    MAX_FRAME_LEN,
     SYNC,
+    VERSION,
     AutoDecoder,
     CounterUnwrapper,
     CsvLineDecoder,
@@ -24,10 +28,17 @@ from circumsense.io.protocol import (
 )
 
 Key = tuple[int | None, int | None, tuple[int, ...]]
+ProbeKey = tuple[int | None, int | None, tuple[int, ...], tuple[int, ...] | None]
 
 
 def key(f: WireFrame) -> Key:
     return (f.seq, f.device_t_us, tuple(int(v) for v in f.readings_counts))
+
+
+def pkey(f: WireFrame) -> ProbeKey:
+    """Like :func:`key`, with the probe readings (None for a v1 frame)."""
+    probe = None if f.probe_counts is None else tuple(int(v) for v in f.probe_counts)
+    return (*key(f), probe)
 
 
 def feed_chunks(dec: FrameDecoder | CsvLineDecoder | AutoDecoder, data: bytes, cuts: list[int]) -> list[WireFrame]:
@@ -82,6 +93,25 @@ def test_encode_layout_by_hand() -> None:
     assert int.from_bytes(b[14:16], "little") == crc16_ccitt_false(b[2:14])
 
 
+def test_encode_v2_layout_by_hand() -> None:
+    """The same sample with probes [40, 1000]: version 2, the probes after the readings, CRC over both."""
+    b = encode_frame(0x0102, 0x0A0B0C0D, [1, 1023], [40, 1000])
+    assert len(b) == frame_length(2, version=2) == 20 == 12 + 4 * 2
+    assert b[:10] == bytes([0xA5, 0x5A, 2, 2, 0x02, 0x01, 0x0D, 0x0C, 0x0B, 0x0A])
+    assert b[10:14] == bytes([0x01, 0x00, 0xFF, 0x03])
+    assert b[14:18] == bytes([40, 0x00, 0xE8, 0x03])
+    assert int.from_bytes(b[18:20], "little") == crc16_ccitt_false(b[2:18])
+
+
+def test_versions_known_and_frame_limits() -> None:
+    """The firmware sends v2; v1 stays decodable; both versions' largest frame is 64 bytes."""
+    assert VERSION == 2 and KNOWN_VERSIONS == {1, 2}
+    assert MAX_CHANNELS_BY_VERSION == {1: 26, 2: 13}
+    assert {frame_length(n, version=v) for v, n in MAX_CHANNELS_BY_VERSION.items()} == {MAX_FRAME_LEN} == {64}
+    with pytest.raises(FrameError, match="version"):
+        frame_length(4, version=3)
+
+
 @pytest.mark.parametrize(
     ("args", "match"),
     [
@@ -97,6 +127,20 @@ def test_encode_layout_by_hand() -> None:
 def test_encode_rejects_what_the_wire_cannot_carry(args: tuple[int, int, list[float]], match: str) -> None:
     with pytest.raises(FrameError, match=match):
         encode_frame(*args)
+
+
+@pytest.mark.parametrize(
+    ("readings", "probe", "match"),
+    [
+        ([1] * 14, [1] * 14, r"1 <= n <= 13 \(v2"),
+        ([1, 2], [1], "probe must have the readings' shape"),
+        ([1, 2], [1, 1024], "probe must be 0..1023"),
+        ([1, 2], [1, 2.5], "probe must be whole"),
+    ],
+)
+def test_encode_rejects_probes_the_wire_cannot_carry(readings: list[int], probe: list[float], match: str) -> None:
+    with pytest.raises(FrameError, match=match):
+        encode_frame(0, 0, readings, probe)
 
 
 # -- binary decoder ----------------------------------------------------------------------------------
@@ -122,6 +166,42 @@ def test_round_trip_any_chunking(fields: list[tuple[int, int, list[int]]], cuts:
     assert dec.frames_ok == len(fields) and dec.errors == 0 and dec.resync_bytes == 0
 
 
+probe_frame_fields = st.integers(1, MAX_CHANNELS_BY_VERSION[2]).flatmap(
+    lambda n: st.tuples(
+        st.integers(0, 0xFFFF),
+        st.integers(0, 0xFFFFFFFF),
+        st.lists(st.integers(0, 1023), min_size=n, max_size=n),
+        st.none() | st.lists(st.integers(0, 1023), min_size=n, max_size=n),
+    )
+)
+
+
+@given(st.lists(probe_frame_fields, min_size=1, max_size=20), st.lists(st.integers(0, 2000), max_size=8))
+def test_round_trip_v1_and_v2_mixed_any_chunking(
+    fields: list[tuple[int, int, list[int], list[int] | None]], cuts: list[int]
+) -> None:
+    """v1 frames (no probe) and v2 frames (probe) in one stream decode to themselves, in order,
+    however it is cut: v2 frames carry their probes, v1 frames ``probe_counts is None``."""
+    frames = [encode_frame(s, t, r, p) for s, t, r, p in fields]
+    assert [len(f) for f in frames] == [frame_length(len(r), 1 if p is None else 2) for _, _, r, p in fields]
+    dec = FrameDecoder()
+    out = feed_chunks(dec, b"".join(frames), cuts)
+    assert [pkey(f) for f in out] == [(s, t, tuple(r), None if p is None else tuple(p)) for s, t, r, p in fields]
+    assert [f.offset for f in out] == list(np.cumsum([0] + [len(f) for f in frames[:-1]]))
+    assert all(f.probe_counts is None or f.probe_counts.dtype == np.float64 for f in out)
+    assert dec.frames_ok == len(fields) and dec.errors == 0 and dec.resync_bytes == 0
+
+
+def test_v2_chunk_of_equal_frames_gives_readings_and_probes_apart() -> None:
+    """Many v2 frames in one chunk (the shared-array path): each frame's halves are its own."""
+    rng = np.random.default_rng(5)
+    r, p = rng.integers(0, 1024, (50, 4)), rng.integers(0, 1024, (50, 4))
+    out = FrameDecoder(expected_channels=4).feed(b"".join(encode_frame(i, i, r[i], p[i]) for i in range(50)))
+    np.testing.assert_array_equal(np.stack([f.readings_counts for f in out]), r)
+    np.testing.assert_array_equal(np.stack([f.probe_counts for f in out if f.probe_counts is not None]), p)
+    assert all(f.readings_counts.shape == (4,) and f.n_channels == 4 for f in out)
+
+
 def test_leading_garbage_is_skipped_and_counted() -> None:
     """7 bytes of noise (with a lone 0xA5 at the end) before a frame: 7 resync bytes, frame found."""
     f = encode_frame(5, 50, [10, 20])
@@ -145,10 +225,10 @@ def test_corrupt_crc_is_counted_never_yielded_and_next_frame_recovered() -> None
 
 @pytest.mark.parametrize(
     ("offset", "value", "counter"),
-    [(2, 2, "version_errors"), (3, 0, "header_errors"), (3, 27, "header_errors")],
+    [(2, 3, "version_errors"), (2, 0, "version_errors"), (3, 0, "header_errors"), (3, 27, "header_errors")],
 )
 def test_impossible_header_is_corruption(offset: int, value: int, counter: str) -> None:
-    """Version ≠ 1 or n_channels outside 1..26 (with a *valid* CRC) is refused and counted."""
+    """Version not 1 or 2, or n_channels outside 1..26 (with a *valid* CRC) is refused and counted."""
     body = bytearray(encode_frame(1, 1, [1, 2, 3])[2:-2])
     body[offset - 2] = value
     bad = SYNC + bytes(body) + crc16_ccitt_false(body).to_bytes(2, "little")
@@ -156,6 +236,44 @@ def test_impossible_header_is_corruption(offset: int, value: int, counter: str) 
     out = dec.feed(bad + encode_frame(2, 2, [4]))
     assert [key(x) for x in out] == [(2, 2, (4,))]
     assert getattr(dec, counter) == 1
+
+
+def test_version_3_is_refused_even_with_a_valid_crc() -> None:
+    """A future firmware's frame (version 3, here laid out as v2 with a valid CRC) is counted in
+    ``version_errors`` and never decoded; the v1 and v2 frames around it are."""
+    future = encode_frame(7, 70, [1, 2], [3, 4], version=3)
+    dec = FrameDecoder()
+    out = dec.feed(encode_frame(6, 60, [5, 6]) + future + encode_frame(8, 80, [7, 8], [9, 10]))
+    assert [pkey(x) for x in out] == [(6, 60, (5, 6), None), (8, 80, (7, 8), (9, 10))]
+    assert dec.version_errors == 1 and dec.errors == 1 and dec.resync_bytes == len(future)
+
+
+def test_v2_with_more_than_13_channels_is_a_header_error() -> None:
+    """v2 frames carry at most 13 channels (12 + 4·13 = 64 bytes): n = 14 is refused, CRC or not."""
+    body = bytearray(encode_frame(1, 1, [1] * 13, [2] * 13)[2:-2])
+    body[1] = 14
+    bad = SYNC + bytes(body) + crc16_ccitt_false(body).to_bytes(2, "little")
+    dec = FrameDecoder()
+    assert [pkey(x) for x in dec.feed(bad + encode_frame(2, 2, [4], [5]))] == [(2, 2, (4,), (5,))]
+    assert dec.header_errors == 1
+
+
+def test_v1_layout_with_version_byte_2_is_not_decoded() -> None:
+    """A v1-length frame stamped version 2 reads its CRC from the wrong place: refused, next frame kept."""
+    dec = FrameDecoder()
+    out = dec.feed(encode_frame(1, 1, [1, 2], version=2) + encode_frame(2, 2, [3, 4], [5, 6]))
+    assert [pkey(x) for x in out] == [(2, 2, (3, 4), (5, 6))]
+    assert dec.errors >= 1
+
+
+def test_probe_above_1023_with_valid_crc_is_refused() -> None:
+    """The range check covers the probes too."""
+    body = bytearray(encode_frame(1, 1, [1, 2], [3, 4])[2:-2])
+    body[12:14] = (1024).to_bytes(2, "little")  # the second probe
+    bad = SYNC + bytes(body) + crc16_ccitt_false(body).to_bytes(2, "little")
+    dec = FrameDecoder()
+    assert dec.feed(bad) == []
+    assert dec.range_errors == 1 and dec.frames_ok == 0
 
 
 def test_reading_above_1023_with_valid_crc_is_refused() -> None:
@@ -190,8 +308,8 @@ def test_random_bytes_never_crash_and_buffer_stays_bounded(data: bytes, cuts: li
     dec = FrameDecoder()
     out = feed_chunks(dec, data, cuts)
     held = len(dec._pending)
-    assert held < frame_length(MAX_CHANNELS)
-    used = sum(frame_length(f.n_channels) for f in out)
+    assert held < MAX_FRAME_LEN
+    used = sum(frame_length(f.n_channels, 1 if f.probe_counts is None else 2) for f in out)
     assert dec.resync_bytes + held + used == len(data)
 
 
@@ -200,9 +318,9 @@ def test_random_bytes_never_crash_and_buffer_stays_bounded(data: bytes, cuts: li
 
 def check_damaged_stream(frames: list[bytes], data: bytes, intact: list[bool], cuts: list[int]) -> None:
     """The fuzz oracle, shared with benchmarks/bench_protocol_fuzz.py."""
-    sent = [key(FrameDecoder().feed(f)[0]) for f in frames]
+    sent = [pkey(FrameDecoder().feed(f)[0]) for f in frames]
     dec = FrameDecoder()
-    got = [key(f) for f in feed_chunks(dec, data, cuts) + dec.flush()]
+    got = [pkey(f) for f in feed_chunks(dec, data, cuts) + dec.flush()]
     assert set(got) <= set(sent), "a frame that was never sent intact was yielded"
     remaining = got
     for w, ok in zip(sent, intact, strict=True):  # untouched frames, in order, as a subsequence
@@ -220,10 +338,11 @@ def check_damaged_stream(frames: list[bytes], data: bytes, intact: list[bool], c
     st.lists(st.integers(0, 500), max_size=5),
 )
 def test_fuzz_damaged_streams(seed: int, n_ch: int, count: int, kinds: list[str], cuts: list[int]) -> None:
-    """Bit flips, insertions, deletions, truncation, leading garbage, any chunking:
+    """Bit flips, insertions, deletions, truncation, leading garbage, any chunking, on a stream
+    mixing v1 and v2 frames:
 
     - never an exception;
-    - every yielded frame is one that was sent (never a corrupted one: CRC-16 catches all
+    - every yielded frame is one that was sent, probes included (never a corrupted one: CRC-16 catches all
       bursts <= 16 bits, longer damage slips through with p <~ 2**-16 per damaged frame,
       which this deterministic run does not meet; the benchmark reports the rate);
     - every frame untouched by the damage is recovered (resynchronisation), in order.
@@ -274,6 +393,19 @@ def test_auto_locks_binary() -> None:
     assert dec.mode is StreamFormat.BINARY and str(dec.mode) == "binary"
     assert [f.seq for f in out] == [0, 1, 2, 3, 4]
     assert dec.resync_bytes == 2 and dec.crc_errors == 0 and dec.frames_ok == 5
+
+
+def test_auto_locks_binary_on_v2_and_passes_probes() -> None:
+    stream = b"\x13\x37" + b"".join(encode_frame(i, i * 10_000, [i, 2 * i], [i + 30, 2 * i + 30]) for i in range(5))
+    dec = AutoDecoder()
+    out = feed_chunks(dec, stream, list(range(0, len(stream), 7)))
+    assert dec.mode is StreamFormat.BINARY
+    assert [pkey(f) for f in out] == [(i, i * 10_000, (i, 2 * i), (i + 30, 2 * i + 30)) for i in range(5)]
+
+
+def test_csv_lines_carry_no_probe() -> None:
+    out = CsvLineDecoder(skip_first_line=False).feed(b"1,2\n3,4\n")
+    assert [f.probe_counts for f in out] == [None, None]
 
 
 def test_auto_locks_csv_after_three_lines_and_yields_them() -> None:

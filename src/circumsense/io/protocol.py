@@ -1,15 +1,21 @@
-"""Wire protocol v1 between the Arduino firmware and the host (firmware/PROTOCOL.md).
+"""Wire protocol v1 and v2 between the Arduino firmware and the host (firmware/PROTOCOL.md).
 
-A binary frame is ``12 + 2 n`` bytes, little-endian::
+A binary frame is little-endian; v1 is ``12 + 2 n`` bytes, v2 ``12 + 4 n``::
 
     offset  size  field
     0       2     sync 0xA5 0x5A
-    2       1     version (1)
-    3       1     n_channels n (1..26)
+    2       1     version (1 or 2)
+    3       1     n_channels n (v1: 1..26, v2: 1..13)
     4       2     seq, u16, wraps
     6       4     device time, u32, µs since boot, wraps
     10      2n    n readings, u16, 10-bit ADC counts 0..1023
-    10+2n   2     CRC-16/CCITT-FALSE over bytes [2, 10+2n), u16
+    10+2n   2n    v2 only: n probe readings, u16, 0..1023 (the same channels with the pin's pull-up on)
+    10+2w   2     CRC-16/CCITT-FALSE over bytes [2, 10+2w), u16; w = n (v1) or 2n (v2)
+
+The probe is the firmware's liveness self-test: after each channel's normal
+conversion it converts the channel again with the ATmega328P's internal pull-up
+of that pin enabled. A live input behind the sensor's load resistor moves by a
+known divider; a frozen or shorted one does not (firmware/PROTOCOL.md).
 
 The host also reads plain CSV text, one line of ``n`` integers per sample
 (``"512,498,530,601\\n"``; commas, semicolons, tabs or spaces separate), the
@@ -26,7 +32,7 @@ from __future__ import annotations
 import binascii
 import re
 import struct
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from enum import StrEnum
 
 import numpy as np
@@ -36,7 +42,9 @@ from circumsense.errors import FrameError
 
 __all__ = [
     "HEADER_LEN",
+    "KNOWN_VERSIONS",
     "MAX_CHANNELS",
+    "MAX_CHANNELS_BY_VERSION",
     "MAX_COUNTS",
     "MAX_FRAME_LEN",
     "SYNC",
@@ -54,21 +62,34 @@ __all__ = [
 ]
 
 SYNC = b"\xa5\x5a"  #: the two sync bytes that open every binary frame
-VERSION = 1  #: the protocol version this module speaks
-MAX_CHANNELS = 26  #: 12 + 2·26 = 64 bytes, the UNO's TX buffer
+VERSION = 2  #: the protocol version the firmware sends (readings and pull-up probes)
+#: Largest channel count per version: both keep a frame within 64 bytes, the UNO's TX buffer
+#: (v1: 12 + 2·26, v2: 12 + 4·13).
+MAX_CHANNELS_BY_VERSION: dict[int, int] = {1: 26, 2: 13}
+KNOWN_VERSIONS: frozenset[int] = frozenset(MAX_CHANNELS_BY_VERSION)  #: versions the decoder accepts
+MAX_CHANNELS = MAX_CHANNELS_BY_VERSION[1]  #: most channels of any version (v1 frames)
 MAX_COUNTS = 1023  #: largest valid 10-bit reading
 HEADER_LEN = 10  #: sync + version + n_channels + seq + device time
 CRC_LEN = 2
-MAX_FRAME_LEN = HEADER_LEN + 2 * MAX_CHANNELS + CRC_LEN
+MAX_FRAME_LEN = HEADER_LEN + 2 * MAX_CHANNELS + CRC_LEN  #: 64 bytes, in every version
 
+_WORDS_PER_CHANNEL = {1: 1, 2: 2}  # u16 values per channel after the header: reading (+ probe)
+_MAX_N_V1 = MAX_CHANNELS_BY_VERSION[1]
+_MAX_N_V2 = MAX_CHANNELS_BY_VERSION[2]
 _HEADER = struct.Struct("<BBHI")  # version, n_channels, seq, device_t_us (after the sync)
+_HEADER_KEYED = struct.Struct("<HHI")  # the same bytes: version | n_channels << 8, seq, device_t_us
 _CRC = struct.Struct("<H")
 _READINGS = [struct.Struct(f"<{n}H") for n in range(MAX_CHANNELS + 1)]
 
 
-def frame_length(n_channels: int) -> int:
-    """Length of a binary frame carrying ``n_channels`` readings, bytes (``12 + 2 n``)."""
-    return HEADER_LEN + 2 * n_channels + CRC_LEN
+def frame_length(n_channels: int, version: int = 1) -> int:
+    """Length of a binary frame carrying ``n_channels`` channels, bytes.
+
+    ``12 + 2 n`` for version 1 (readings), ``12 + 4 n`` for version 2 (readings and probes).
+    """
+    if version not in _WORDS_PER_CHANNEL:
+        raise FrameError(f"frame_length: version must be one of {sorted(KNOWN_VERSIONS)}, got {version}")
+    return HEADER_LEN + 2 * _WORDS_PER_CHANNEL[version] * n_channels + CRC_LEN
 
 
 def crc16_ccitt_false(data: bytes | bytearray | memoryview, crc: int = 0xFFFF) -> int:
@@ -97,8 +118,17 @@ def crc16_ccitt_false(data: bytes | bytearray | memoryview, crc: int = 0xFFFF) -
     return binascii.crc_hqx(data, crc)
 
 
-def encode_frame(seq: int, device_t_us: int, readings: ArrayLike, version: int = VERSION) -> bytes:
-    """Encode one sample as a binary frame of protocol v1.
+def _check_counts(name: str, values: np.ndarray) -> None:
+    if not np.all(np.isfinite(values)) or np.any(values != np.round(values)):
+        raise FrameError(f"encode_frame: {name} must be whole ADC counts, got {values.tolist()}")
+    if np.any(values < 0) or np.any(values > MAX_COUNTS):
+        raise FrameError(f"encode_frame: {name} must be 0..{MAX_COUNTS} counts, got {values.tolist()}")
+
+
+def encode_frame(
+    seq: int, device_t_us: int, readings: ArrayLike, probe: ArrayLike | None = None, *, version: int | None = None
+) -> bytes:
+    """Encode one sample as a binary frame: protocol v1 without probes, v2 with them.
 
     Parameters
     ----------
@@ -107,37 +137,56 @@ def encode_frame(seq: int, device_t_us: int, readings: ArrayLike, version: int =
     device_t_us : int
         Device time, µs, 0..2**32 - 1 (the caller wraps).
     readings : array_like of int, shape (n,)
-        ADC counts 0..1023, ``1 <= n <= 26``.
+        ADC counts 0..1023, ``1 <= n <= 26`` (``n <= 13`` with ``probe``).
+    probe : array_like of int, shape (n,), optional
+        The pull-up probe conversions of the same channels, counts 0..1023. Given:
+        a v2 frame (``12 + 4 n`` bytes); omitted: a v1 frame (``12 + 2 n`` bytes).
     version : int, optional
-        Version byte; only tests write anything but :data:`VERSION`.
+        Version byte to write instead of the one the layout has (1 without probes,
+        2 with); the layout still follows ``probe``. Only tests write odd versions.
 
     Returns
     -------
     bytes
-        ``12 + 2 n`` bytes.
+        ``12 + 2 n`` (v1) or ``12 + 4 n`` (v2) bytes.
 
     Raises
     ------
     FrameError
-        If a field does not fit its wire width or a reading is outside 0..1023.
+        If a field does not fit its wire width or a reading or probe is outside 0..1023.
+
+    Examples
+    --------
+    >>> len(encode_frame(1, 10_000, [512, 600])), len(encode_frame(1, 10_000, [512, 600], [530, 615]))
+    (16, 20)
     """
     values = np.asarray(readings)
-    if values.ndim != 1 or not 1 <= values.shape[0] <= MAX_CHANNELS:
+    layout = 1 if probe is None else 2
+    max_n = MAX_CHANNELS_BY_VERSION[layout]
+    if values.ndim != 1 or not 1 <= values.shape[0] <= max_n:
         raise FrameError(
-            f"encode_frame: readings must have shape (n,) with 1 <= n <= {MAX_CHANNELS}, got shape {values.shape}"
+            f"encode_frame: readings must have shape (n,) with 1 <= n <= {max_n}"
+            f"{' (v2, with probes)' if probe is not None else ''}, got shape {values.shape}"
         )
-    if not np.all(np.isfinite(values)) or np.any(values != np.round(values)):
-        raise FrameError(f"encode_frame: readings must be whole ADC counts, got {values.tolist()}")
-    if np.any(values < 0) or np.any(values > MAX_COUNTS):
-        raise FrameError(f"encode_frame: readings must be 0..{MAX_COUNTS} counts, got {values.tolist()}")
+    _check_counts("readings", values)
+    if probe is not None:
+        probes = np.asarray(probe)
+        if probes.shape != values.shape:
+            raise FrameError(
+                f"encode_frame: probe must have the readings' shape {values.shape}, got shape {probes.shape}"
+            )
+        _check_counts("probe", probes)
+        values = np.concatenate([values, probes])
     if not 0 <= seq <= 0xFFFF:
         raise FrameError(f"encode_frame: seq must be 0..65535 (u16 at byte offset 4), got {seq}")
     if not 0 <= device_t_us <= 0xFFFFFFFF:
         raise FrameError(f"encode_frame: device_t_us must be 0..2**32-1 (u32 at byte offset 6), got {device_t_us}")
-    if not 0 <= version <= 0xFF:
+    byte = layout if version is None else version
+    if not 0 <= byte <= 0xFF:
         raise FrameError(f"encode_frame: version must be a byte, got {version}")
-    n = values.shape[0]
-    body = _HEADER.pack(version, n, seq, device_t_us) + _READINGS[n].pack(*values.astype(np.int64).tolist())
+    n = values.shape[0] // layout
+    words = values.shape[0]
+    body = _HEADER.pack(byte, n, seq, device_t_us) + _READINGS[words].pack(*values.astype(np.int64).tolist())
     return SYNC + body + _CRC.pack(crc16_ccitt_false(body))
 
 
@@ -157,12 +206,16 @@ class WireFrame:
     offset : int
         Byte offset in the whole stream fed to the decoder where the frame (its
         first sync byte) or the line starts.
+    probe_counts : ndarray of float64, shape (n_channels,), or None
+        The pull-up probe conversions of the same channels, ADC counts 0..1023
+        (protocol v2); ``None`` for v1 frames and CSV lines, which carry none.
     """
 
     seq: int | None
     device_t_us: int | None
     readings_counts: NDArray[np.float64]
     offset: int
+    probe_counts: NDArray[np.float64] | None = None
 
     @property
     def n_channels(self) -> int:
@@ -170,10 +223,11 @@ class WireFrame:
 
 
 class FrameDecoder:
-    """Incremental decoder of binary protocol v1 frames.
+    """Incremental decoder of binary protocol v1 and v2 frames (:data:`KNOWN_VERSIONS`).
 
-    Scans for the sync bytes, checks the header (version, channel count), waits
-    for the whole frame, checks the CRC and the 10-bit range of every reading.
+    Scans for the sync bytes, checks the header (version, channel count for that
+    version), waits for the whole frame (its length follows from the version),
+    checks the CRC and the 10-bit range of every reading and probe reading.
     A candidate that fails any check is counted and skipped by one byte, so a
     real frame hiding behind a false sync is still found; nothing that failed
     is ever yielded. The internal buffer never holds more than one incomplete
@@ -191,11 +245,12 @@ class FrameDecoder:
     crc_errors : int
         Complete candidates whose CRC did not match.
     header_errors : int
-        Candidates with n_channels 0, > 26 or not ``expected_channels``.
+        Candidates with n_channels 0, above the version's limit (v1: 26, v2: 13) or
+        not ``expected_channels``.
     version_errors : int
-        Candidates with a version byte other than 1 (counted, refused).
+        Candidates with a version byte not in :data:`KNOWN_VERSIONS` (counted, refused).
     range_errors : int
-        CRC-valid candidates with a reading > 1023.
+        CRC-valid candidates with a reading or probe reading > 1023.
     resync_bytes : int
         Bytes skipped while looking for the next valid frame.
     bytes_in : int
@@ -241,9 +296,12 @@ class FrameDecoder:
         self.bytes_in += len(data)
         buf = self._pending + bytes(data) if self._pending else bytes(data)
         base = self._pending_offset
-        found: list[tuple[int, int, tuple[int, ...], int]] = []
+        found: list[tuple[int, int, tuple[int, ...], int, int]] = []
         find = buf.find
-        unpack_header = _HEADER.unpack_from
+        unpack_header = _HEADER_KEYED.unpack_from
+        unpack_values = _READINGS
+        crc_hqx = binascii.crc_hqx
+        max_n_v1, max_n_v2, max_counts = _MAX_N_V1, _MAX_N_V2, MAX_COUNTS
         expected = self.expected_channels
         size = len(buf)
         pos = 0
@@ -262,34 +320,40 @@ class FrameDecoder:
                 break
             version = buf[pos + 2]
             n = buf[pos + 3]
-            if version != VERSION:
+            if version == 1:
+                words = n
+                max_n = max_n_v1
+            elif version == 2:
+                words = 2 * n
+                max_n = max_n_v2
+            else:
                 self.version_errors += 1
                 pos += 1
                 skipped += 1
                 continue
-            if n == 0 or n > MAX_CHANNELS or (expected is not None and n != expected):
+            if n == 0 or n > max_n or (expected is not None and n != expected):
                 self.header_errors += 1
                 pos += 1
                 skipped += 1
                 continue
-            end = pos + HEADER_LEN + 2 * n
-            if end + CRC_LEN > size:
+            end = pos + 10 + 2 * words  # HEADER_LEN + the values; the CRC follows
+            if end + 2 > size:
                 break  # incomplete: wait for more bytes
             crc = buf[end] | (buf[end + 1] << 8)
-            if binascii.crc_hqx(buf[pos + 2 : end], 0xFFFF) != crc:
+            if crc_hqx(buf[pos + 2 : end], 0xFFFF) != crc:
                 self.crc_errors += 1
                 pos += 1
                 skipped += 1
                 continue
-            readings = _READINGS[n].unpack_from(buf, pos + HEADER_LEN)
-            if max(readings) > MAX_COUNTS:
+            values = unpack_values[words].unpack_from(buf, pos + 10)
+            if max(values) > max_counts:
                 self.range_errors += 1
                 pos += 1
                 skipped += 1
                 continue
-            _, _, seq, t_us = unpack_header(buf, pos + 2)
-            found.append((seq, t_us, readings, base + pos))
-            pos = end + CRC_LEN
+            layout, seq, t_us = unpack_header(buf, pos + 2)  # layout = version | n << 8
+            found.append((seq, t_us, values, base + pos, layout))
+            pos = end + 2
         self.resync_bytes += skipped
         out = _frames_from(found)
         self.frames_ok += len(out)
@@ -298,14 +362,53 @@ class FrameDecoder:
         return out
 
 
-def _frames_from(found: list[tuple[int, int, tuple[int, ...], int]]) -> list[WireFrame]:
-    """Build frames; one float64 array for all readings of a chunk (rows are views) when widths agree."""
+# The decoder builds one WireFrame per frame, and a frozen dataclass's __init__ (object.__setattr__
+# per field) is the largest cost of decoding a frame: the decoder fills the slots through their
+# descriptors instead, the same values in the same fields (~0.7 µs less per frame).
+_WIRE_FRAME_FIELDS = ("seq", "device_t_us", "readings_counts", "offset", "probe_counts")
+if tuple(f.name for f in fields(WireFrame)) != _WIRE_FRAME_FIELDS:
+    raise RuntimeError("protocol._new_wire_frame is out of date with WireFrame's fields")
+_set_seq, _set_t_us, _set_readings, _set_offset, _set_probe = (
+    getattr(WireFrame, name).__set__ for name in _WIRE_FRAME_FIELDS
+)
+
+
+def _new_wire_frame(
+    seq: int, device_t_us: int, readings: NDArray[np.float64], offset: int, probe: NDArray[np.float64] | None
+) -> WireFrame:
+    """``WireFrame(seq, device_t_us, readings, offset, probe)``, faster (see above)."""
+    frame: WireFrame = object.__new__(WireFrame)
+    _set_seq(frame, seq)
+    _set_t_us(frame, device_t_us)
+    _set_readings(frame, readings)
+    _set_offset(frame, offset)
+    _set_probe(frame, probe)
+    return frame
+
+
+def _frames_from(found: list[tuple[int, int, tuple[int, ...], int, int]]) -> list[WireFrame]:
+    """Build frames from ``(seq, t_us, values, offset, version | n << 8)``.
+
+    ``values`` holds the n readings, then (v2) the n probe readings. One float64 array
+    holds all values of a chunk (each frame's readings and probes are views) when every
+    frame of it has the same version and channel count.
+    """
     if not found:
         return []
-    if len(found) > 1 and len({len(r) for _, _, r, _ in found}) == 1:
-        rows = np.array([r for _, _, r, _ in found], dtype=np.float64)
-        return [WireFrame(s, t, row, o) for (s, t, _, o), row in zip(found, rows, strict=True)]
-    return [WireFrame(s, t, np.array(r, dtype=np.float64), o) for s, t, r, o in found]
+    new = _new_wire_frame
+    if len(found) > 1 and len({k for _, _, _, _, k in found}) == 1:
+        layout = found[0][4]
+        rows = np.array([v for _, _, v, _, _ in found], dtype=np.float64)
+        if layout & 0xFF == 1:
+            return [new(s, t, row, o, None) for (s, t, _, o, _), row in zip(found, rows, strict=True)]
+        n = layout >> 8
+        return [new(s, t, r, o, p) for (s, t, _, o, _), r, p in zip(found, rows[:, :n], rows[:, n:], strict=True)]
+    out = []
+    for s, t, v, o, layout in found:
+        arr = np.array(v, dtype=np.float64)
+        n = layout >> 8
+        out.append(new(s, t, arr, o, None) if layout & 0xFF == 1 else new(s, t, arr[:n], o, arr[n:]))
+    return out
 
 
 _CSV_SPLIT = re.compile(rb"[,;\s]+")
@@ -421,7 +524,7 @@ class StreamFormat(StrEnum):
 
 
 class AutoDecoder:
-    """Decode a stream that is either binary protocol v1 or CSV lines, telling which.
+    """Decode a stream that is either binary frames (protocol v1 or v2) or CSV lines, telling which.
 
     Until it decides, every byte goes to both a :class:`FrameDecoder` and a
     :class:`CsvLineDecoder` and nothing is yielded. It locks to binary at the
