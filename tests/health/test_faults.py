@@ -25,13 +25,13 @@ Q = Robot(CONFIG.segments).straight_cable_lengths()
 @pytest.mark.parametrize("kind", FAULT_KINDS)
 def test_each_fault_turns_unknown_never_safe_and_recovers(kind: str) -> None:
     """Empty scene, so healthy units read SAFE: the case where an unnoticed fault is a wrong safe.
-    Deadline 50 ms (SPEC §8), except a stuck unit: it is only distinguishable after
-    health.stuck_samples = 20 identical readings (190 ms after the first repeat at 100 Hz)."""
+    Deadline 50 ms (SPEC §8). A fault on the units themselves (and a flash) is caught on its first
+    frame, so not one SAFE is reported; a stalled link only once a frame is overdue."""
     r = run_fault(CONFIG, kind, seed=0)
-    deadline_ms = 200.0 if kind == "stuck" else 50.0
-    assert r["time_to_unknown_ms"] is not None and r["time_to_unknown_ms"] <= deadline_ms
-    if kind != "stuck":
-        assert r["safe_reported_during_fault"] is False
+    assert r["time_to_unknown_ms"] is not None and r["time_to_unknown_ms"] <= 50.0
+    assert r["safe_reported_during_fault"] is False
+    if kind in ("dead", "stuck", "saturation", "ambient_flash"):
+        assert r["time_to_unknown_ms"] == 0.0 and r["safe_before_unknown_ms"] == 0.0
     assert r["recovered_ms"] is not None and r["recovered_ms"] <= 200.0
     assert r["reason"]
 

@@ -10,14 +10,12 @@ every 5 ms between frames, as a session loop with a read timeout does. Reported 
 - ``safe_reported_during_fault``: whether any affected unit was reported ``SAFE`` later than 50 ms
   after the fault's start and before it cleared (SPEC §8: "never a wrong safe: unknown within
   50 ms"), and ``safe_before_unknown_ms``: how long an affected unit was still reported ``SAFE``
-  after the fault began (0 when the very first faulted frame already said unknown). A dead or
-  saturated unit needs ``health.rail_samples`` = 3 samples at the rail (one clipped spike is one
-  sample), so its first 2 faulted frames still read safe;
+  after the fault began (0 when the very first faulted frame already said unknown);
 - ``recovered_ms``: after the fault clears, first report with every unit ``SAFE`` again.
 
-A stuck unit repeats a reading its noise also repeats by chance, so it can only be told apart
-after ``health.stuck_samples`` frames; until then it is (truthfully, here) reported safe. The
-report says so rather than hiding it.
+The simulated firmware sends the pull-up probe (protocol v2), so a stuck or grounded unit is told
+apart on its first faulted frame (``circumsense.health``). A stalled link can only be noticed once
+a frame is overdue: the map keeps the last report until ``zones.stale_s`` (50 ms).
 """
 
 from __future__ import annotations
@@ -118,6 +116,7 @@ def run(ctx: ExperimentContext) -> SectionResult:
     for kind, r in out.items():
         md.append(f"| {kind} | {ms(r['time_to_unknown_ms'])} | {'**yes**' if r['safe_reported_during_fault'] else 'no'}"
                   f" | {ms(r['safe_before_unknown_ms'])} | {ms(r['recovered_ms'])} | {r['reason'] or ''} |")
-    md += ["", "A stuck unit is indistinguishable from a quiet one until `health.stuck_samples` identical "
-           "readings have passed (docs/latency.md): until then it reports the zone its frozen reading shows.", ""]
+    md += ["", "Stuck and dead units are caught by the firmware's pull-up probe on their first faulted frame; "
+           "a stalled link only once a frame is overdue (`zones.stale_s`). Without the probe (protocol v1, CSV) "
+           "a stuck unit needs `health.stuck_samples` identical readings (190 ms at 100 Hz): docs/latency.md.", ""]
     return SectionResult(results={"faults": out}, report_md="\n".join(md))

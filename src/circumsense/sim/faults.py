@@ -4,10 +4,13 @@ A :class:`FaultInjector` wraps a stream of ``(RawFrame, Truth)`` pairs (e.g.
 ``SimSource.frames``) and applies :class:`Fault` s between their start and end times:
 
 =================  ==========================================================================
-``dead``           the unit reads 0 counts (broken wire, input pulled down)
-``stuck``          the unit repeats the reading it had when the fault began
-``saturation``     the unit reads full scale (``magnitude`` counts, 1023 by default)
-``ambient_flash``  every unit of the frame gains ``magnitude`` counts at once (a lamp), clipped
+``dead``           the unit reads 0 counts: its input is shorted to ground, so the pull-up probe
+                   reads 0 too
+``stuck``          every conversion of the unit (reading and probe) returns the last reading
+                   delivered before the fault began: a frozen conversion, a stale ADC result
+``saturation``     the unit reads full scale (``magnitude`` counts, 1023 by default), probe too
+``ambient_flash``  every unit of the frame gains ``magnitude`` counts at once (a lamp), probe
+                   conversions too, clipped
 ``link_stall``     no frame is delivered at all (a stalled USB link)
 ``corruption``     each frame is encoded with the wire protocol, one byte of it flipped with
                    probability ``magnitude``, and decoded again: a corrupt frame fails its CRC
@@ -106,6 +109,7 @@ class FaultInjector:
         self.full_scale = float(full_scale_counts)
         self.decoder = FrameDecoder()
         self._stuck_value: dict[int, np.ndarray] = {}
+        self._last_readings: np.ndarray | None = None  # of the last frame delivered
 
     def _magnitude(self, fault: Fault) -> float:
         return fault.magnitude if np.isfinite(fault.magnitude) else _DEFAULT_MAGNITUDE.get(fault.kind, 0.0)
@@ -113,36 +117,40 @@ class FaultInjector:
     def _apply(self, i: int, fault: Fault, frame: RawFrame | None) -> RawFrame | None:
         if frame is None:
             return None
-        r = frame.readings_counts
+        r = frame.readings_counts.copy()
+        p = None if frame.probe_counts is None else frame.probe_counts.copy()
         ch = list(fault.unit_channels)
         if fault.kind == "dead":
-            r = r.copy()
-            r[ch] = 0.0
+            value: np.ndarray | float = 0.0
         elif fault.kind == "stuck":
-            held = self._stuck_value.setdefault(i, r[ch].copy())
-            r = r.copy()
-            r[ch] = held
+            last = self._last_readings if self._last_readings is not None else r  # stuck from the start
+            value = self._stuck_value.setdefault(i, last[ch].copy())
         elif fault.kind == "saturation":
-            r = r.copy()
-            r[ch] = self._magnitude(fault)
+            value = self._magnitude(fault)
         elif fault.kind == "ambient_flash":
             r = np.minimum(r + self._magnitude(fault), self.full_scale)
+            p = None if p is None else np.minimum(p + self._magnitude(fault), self.full_scale)
+            return replace(frame, readings_counts=r, probe_counts=p)
         elif fault.kind == "link_stall":
             return None
         elif fault.kind == "corruption":
-            return self._through_wire(replace(frame, readings_counts=r), self._magnitude(fault))
-        return replace(frame, readings_counts=r)
+            return self._through_wire(frame, self._magnitude(fault))
+        r[ch] = value
+        if p is not None:
+            p[ch] = value
+        return replace(frame, readings_counts=r, probe_counts=p)
 
     def _through_wire(self, frame: RawFrame, p_corrupt: float) -> RawFrame | None:
+        probe = None if frame.probe_counts is None else np.rint(frame.probe_counts)
         data = bytearray(encode_frame(frame.seq & 0xFFFF, (frame.device_t_us or 0) & 0xFFFFFFFF,
-                                      np.rint(frame.readings_counts)))
+                                      np.rint(frame.readings_counts), probe=probe))
         if self.rng.random() < p_corrupt:
             k = int(self.rng.integers(2, len(data)))  # past the sync bytes: the CRC must catch it
             data[k] ^= int(self.rng.integers(1, 256))
         decoded = self.decoder.feed(bytes(data))
         if not decoded:
             return None
-        return replace(frame, readings_counts=decoded[-1].readings_counts)
+        return replace(frame, readings_counts=decoded[-1].readings_counts, probe_counts=decoded[-1].probe_counts)
 
     def __iter__(self) -> Iterator[FaultyStep]:
         for frame, truth in self.frames:
@@ -153,5 +161,7 @@ class FaultInjector:
                     out = self._apply(i, fault, out)
                 else:
                     self._stuck_value.pop(i, None)
+            if out is not None:
+                self._last_readings = out.readings_counts
             yield FaultyStep(t_s=t, frame=out, link=SimLinkHealth(crc_errors=int(self.decoder.crc_errors)),
                              truth=truth)
