@@ -39,8 +39,12 @@ def main() -> None:
     t0 = time.perf_counter()
     s = run_static_scene(cfg, args.static_s, args.seed + 2)
     print(f"false intrusion alarms: {s.false_intrusion_onsets} in {s.duration_s / 3600:.2f} simulated h of a static "
-          f"scene with spikes ({s.frames} frames; {s.unknown_frames} unit-frames unknown)   [target 0]   "
-          f"({time.perf_counter() - t0:.0f} s)")
+          f"scene with spikes ({s.frames} frames)   [target 0]   ({time.perf_counter() - t0:.0f} s)")
+    unit_h = s.duration_s * cfg.n_units / 3600.0
+    by_reason = ", ".join(f"{k} {v}" for k, v in sorted(s.unknown_reasons.items())) or "none"
+    print(f"healthy units turned unknown: {s.unknown_onsets} times ({s.unknown_onsets / unit_h:.1f} per unit-hour; "
+          f"{s.unknown_frames} unit-frames; by reason: {by_reason})   [fail-safe: never a false safe, but each is a "
+          f"blip the controller sees]")
 
 
 if __name__ == "__main__":

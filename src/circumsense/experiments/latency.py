@@ -184,7 +184,11 @@ def run(ctx: ExperimentContext) -> SectionResult:
         "false_alarms_per_hour": per_hour,
         "false_alarms": {"onsets": static.false_intrusion_onsets, "simulated_s": static.duration_s,
                          "static_gaps_mm": [g if math.isfinite(g) else None for g in STATIC_GAPS_MM],
-                         "unknown_unit_frames": static.unknown_frames},
+                         "unknown_unit_frames": static.unknown_frames,
+                         "unknown_onsets": static.unknown_onsets,
+                         "unknown_onsets_per_unit_hour": static.unknown_onsets * 3600.0
+                         / (static.duration_s * cfg.n_units),
+                         "unknown_onsets_by_reason": static.unknown_reasons},
         "intrusion_ms_1khz": s1k | {"missed": r1k.missed},
         "false_onsets_during_approaches": r100.false_onsets,
         "paper_ms": {"mean": PAPER_LATENCY_MS[0], "std": PAPER_LATENCY_MS[1]},
@@ -208,8 +212,12 @@ def run(ctx: ExperimentContext) -> SectionResult:
         "",
         f"Missed intrusions: {r100.missed} (100 Hz), {r1k.missed} (1 kHz). False intrusion onsets: "
         f"{static.false_intrusion_onsets} in the static scene ({per_hour:.2f} per hour), {r100.false_onsets} "
-        f"during the approaches. Design and trade-offs: docs/latency.md (ranging RMSE: the demo and E4; a "
-        "sudden impact makes any lagging filter's error meaningless as ranging accuracy).",
+        f"during the approaches. Healthy units turned unknown {static.unknown_onsets} times in the static "
+        f"scene ({static.unknown_frames} unit-frames; by reason: "
+        + (", ".join(f"{k} {v}" for k, v in sorted(static.unknown_reasons.items())) or "none")
+        + "): the fail-safe side of the stuck check (docs/latency.md). Design and trade-offs: docs/latency.md "
+        "(ranging RMSE: the demo and E4; a sudden impact makes any lagging filter's error meaningless as "
+        "ranging accuracy).",
         "",
     ]
     return SectionResult(results=results, report_md="\n".join(md))
