@@ -104,6 +104,7 @@ class HealthConfig:
     probe_max_counts: float = 450.0  #: the pull-up probe is conclusive at readings up to this (shift >= ~9 counts)
     probe_silent_counts: float = 1.0  #: |probe - reading| <= this: the input did not respond to the pull-up
     probe_frames: int = 3  #: consecutive unresponsive frames flag the unit (a frozen one: the first frame)
+    probe_open_frac: float = 0.25  #: the probe lifts the input this share of the way to full scale: open input
 
 
 @dataclass(frozen=True)
@@ -361,6 +362,7 @@ def _health_from(file: str, doc: dict[str, Any]) -> HealthConfig:
         probe_max_counts=hr.number("probe_max_counts", hd.probe_max_counts, minimum=0.0),
         probe_silent_counts=hr.number("probe_silent_counts", hd.probe_silent_counts, minimum=0.0),
         probe_frames=hr.integer("probe_frames", hd.probe_frames, minimum=1, maximum=100_000),
+        probe_open_frac=hr.number("probe_open_frac", hd.probe_open_frac, minimum=0.0, strict_min=True),
     )
     hr.check_unknown()
     if health.rail_high_counts <= health.rail_low_counts:

@@ -24,6 +24,12 @@ Per unit (``h`` = :class:`~circumsense.config.HealthConfig`):
   * ``|probe - reading| <= h.probe_silent_counts`` for ``h.probe_frames`` frames in a row: an input
     held by a stiff source (a short to a supply), whose reading may still carry ADC noise;
 
+- **disconnected, by the pull-up probe**: at readings up to ``h.probe_max_counts``, the probe
+  lifts the input by at least ``h.probe_open_frac`` (0.25) of the way to full scale, where a
+  connected load allows at most ~0.06 (the strongest, 20 kΩ pull-up) plus a 50-count spike: nothing
+  holds the pin, so the pull-up takes it to the rail -- an open input, an unplugged ring cable.
+  Flagged on the first such frame;
+
 - **stuck, by repetition** (the fallback where there is no probe -- protocol v1, CSV -- or it is
   not conclusive): ``h.stuck_samples`` bit-identical raw readings in a row. With ~1 count of white
   noise a healthy unit repeats a value n times with probability ≈ (2π σ²)^(-(n-1)/2) / √n, 3e-9 per
@@ -83,6 +89,15 @@ class LinkStatus(Protocol):
     def connected(self) -> bool: ...
 
 
+def _all_responded(raw: list[float], probe: list[float], silent: float, frac: float, full: float) -> bool:
+    """Every input moved with its pull-up, and none like an open one (a plain loop: the cheapest test)."""
+    a, b = frac * full, 1.0 - frac  # p - r < frac (full - r)  <=>  p < frac full + (1 - frac) r
+    for r, p in zip(raw, probe, strict=True):
+        if not (silent < abs(p - r) and p < a + b * r):  # NaN fails: the full loop decides
+            return False
+    return True
+
+
 class HealthMonitor:
     """Streaming health checks for every unit of a configuration.
 
@@ -126,6 +141,8 @@ class HealthMonitor:
         # reading = probe = previous reading (or a grounded input); lists at a few units, arrays beyond.
         self._probe_run: list[int] | np.ndarray = [0] * n
         self._probe_frozen: list[bool] | np.ndarray = [False] * n
+        self._probe_open: list[bool] | np.ndarray = [False] * n  # lifted like an open input
+        self._last_probe = np.full(n, np.nan)
         self._probe_bad = np.zeros(n, dtype=bool)
         self._probe_running = False  # some unit's run of unresponsive frames is > 0
         self._probe_any = False
@@ -280,18 +297,25 @@ class HealthMonitor:
         return bad
 
     def _probe(self, raw: FloatArray, probe: FloatArray, prev: FloatArray) -> None:
-        """The pull-up probe check (module docstring) on one frame; before ``prev`` takes this frame."""
+        """The pull-up probe checks (module docstring) on one frame; before ``prev`` takes this frame."""
         h = self.h
+        self._last_probe = probe
         top, silent, low, need = h.probe_max_counts, h.probe_silent_counts, h.rail_low_counts, h.probe_frames
+        full, frac = h.rail_high_counts, h.probe_open_frac
         if self.n_units > SMALL:  # vectorised; below, a list loop beats numpy's per-call overhead
-            shift = np.abs(probe - raw)
-            if not self._probe_running and not float(np.fmin.reduce(shift, initial=np.inf)) <= silent:
-                return  # the common frame: every input responded (NaN: no evidence, ignored)
-            quiet = (raw <= top) & (shift <= silent)  # NaN compares False: no evidence
+            shift = probe - raw
+            limit = frac * (full - raw)
+            if not (self._probe_running or self._probe_any) and not (
+                    float(np.fmin.reduce(np.abs(shift), initial=np.inf)) <= silent
+                    or float(np.fmax.reduce(shift - limit, initial=-np.inf)) >= 0.0):
+                return  # the common frame: every input responded, none like an open one (NaN: no evidence)
+            in_range = raw <= top
+            quiet = in_range & (np.abs(shift) <= silent)  # NaN compares False: no evidence
             runs_a = np.where(quiet, np.asarray(self._probe_run) + 1, 0)
             frozen_a = quiet & (probe == raw) & ((raw == prev) | (raw <= low) | np.isnan(prev))
-            bad_a = frozen_a | (runs_a >= need)
-            self._probe_run, self._probe_frozen = runs_a, frozen_a
+            open_a = in_range & (shift >= limit)
+            bad_a = frozen_a | open_a | (runs_a >= need)
+            self._probe_run, self._probe_frozen, self._probe_open = runs_a, frozen_a, open_a
             self._probe_running = any_true(quiet)
             any_bad = any_true(bad_a)
             if any_bad or self._probe_any:
@@ -299,20 +323,21 @@ class HealthMonitor:
             self._probe_any = any_bad
             return
         raw_list, probe_list = raw.tolist(), probe.tolist()
-        if not self._probe_running and all(abs(p - r) > silent for r, p in zip(raw_list, probe_list, strict=True)):
+        if not (self._probe_running or self._probe_any) and _all_responded(raw_list, probe_list, silent, frac, full):
             return  # the common frame (a NaN reading fails the test and takes the full loop)
-        runs, frozen = self._probe_run, self._probe_frozen
+        runs, frozen, opened = self._probe_run, self._probe_frozen, self._probe_open
         any_bad = False
         for u, (r, p, q) in enumerate(zip(raw_list, probe_list, prev.tolist(), strict=True)):
+            opened[u] = r <= top and p - r >= frac * (full - r)
             if r <= top and abs(p - r) <= silent:  # NaN compares False: no evidence either way
                 runs[u] += 1
                 frozen[u] = p == r and (r == q or r <= low or q != q)  # q NaN: no reading before
-                any_bad |= frozen[u] or runs[u] >= need
             else:
                 runs[u] = 0
                 frozen[u] = False
+            any_bad |= frozen[u] or opened[u] or runs[u] >= need
         if any_bad:
-            self._probe_bad = np.array([f or k >= need for f, k in zip(frozen, runs, strict=True)])
+            self._probe_bad = np.array([f or o or k >= need for f, o, k in zip(frozen, opened, runs, strict=True)])
         elif self._probe_any:
             self._probe_bad = self._none
         self._probe_any = any_bad
@@ -322,6 +347,7 @@ class HealthMonitor:
         """A frame without probe readings: no probe evidence, its runs start again."""
         self._probe_run = [0] * self.n_units
         self._probe_frozen = [False] * self.n_units
+        self._probe_open = [False] * self.n_units
         self._probe_bad = self._none
         self._probe_any = self._probe_running = False
 
@@ -364,6 +390,9 @@ class HealthMonitor:
             elif rail[u]:
                 n_rail = h.rail_high_samples if self._rail_high[u] else h.rail_samples
                 reason = (f"saturated: {n_rail}+ samples at the ADC rail ({raw[u]:.0f} counts)")
+            elif self._probe_open[u]:
+                reason = (f"disconnected: the pull-up lifts the input from {raw[u]:.0f} to "
+                          f"{self._last_probe[u]:.0f} counts (an open input: cable unplugged?)")
             elif self._probe_frozen[u] and raw[u] <= h.rail_low_counts:
                 reason = (f"no signal: input held at {raw[u]:.0f} counts, the pull-up probe cannot lift it "
                           "(shorted to ground?)")

@@ -15,7 +15,7 @@ from circumsense.experiments.faults import run_fault
 from circumsense.kinematics import Robot
 from circumsense.messages import RawFrame, Zone
 from circumsense.pipeline import Pipeline
-from circumsense.sim.faults import FAULT_KINDS, Fault
+from circumsense.sim.faults import FAULT_KINDS, UNIT_FAULT_KINDS, Fault
 
 CONFIG = load_config()
 PARAMS = LogisticParams(v_max=900.0, k_per_mm=-2.2, d0_mm=1.6, epsilon=40.0)
@@ -30,7 +30,7 @@ def test_each_fault_turns_unknown_never_safe_and_recovers(kind: str) -> None:
     r = run_fault(CONFIG, kind, seed=0)
     assert r["time_to_unknown_ms"] is not None and r["time_to_unknown_ms"] <= 50.0
     assert r["safe_reported_during_fault"] is False
-    if kind in ("dead", "stuck", "saturation", "ambient_flash"):
+    if kind in (*UNIT_FAULT_KINDS, "ambient_flash"):
         assert r["time_to_unknown_ms"] == 0.0 and r["safe_before_unknown_ms"] == 0.0
     assert r["recovered_ms"] is not None and r["recovered_ms"] <= 200.0
     assert r["reason"]

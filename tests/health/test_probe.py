@@ -142,3 +142,18 @@ def test_a_nan_probe_is_no_evidence_and_no_crash() -> None:
     probe[10:, 1] = np.nan
     z = np.array([u.zones for u in _run(raw, probe)])
     assert (z[20:] == Zone.SAFE).all()
+
+
+def test_an_open_input_is_unknown_at_once_but_a_spike_on_a_strong_pull_up_is_not() -> None:
+    """Unplugged, nothing holds the pin: the pull-up lifts it to full scale. A connected load lets the
+    strongest pull-up (20 kOhm) lift it by ~6 % of the way, and a +50 count spike on top is still far
+    below the open-input rule (a quarter of the way)."""
+    raw, probe = _live(60, gap_mm=2.5)
+    strongest = 1.2 / 21.2
+    probe[:, 1] = np.round(raw[:, 1] + strongest * (1023.0 - raw[:, 1]))
+    probe[25:60:5, 1] += 50.0  # spikes on the strongest unit's probe
+    raw[30:, 0] = raw[29, 0] + np.arange(30) % 3  # a floating reading
+    probe[30:, 0] = 1023.0
+    updates = _run(raw, probe)
+    assert updates[30].zones[0] == Zone.UNKNOWN and "disconnected" in updates[30].reasons[0]
+    assert all(u.zones[1] == Zone.SAFE for u in updates[20:])

@@ -3,7 +3,7 @@
 Scene: nothing in front of the ring, so every healthy unit reports ``SAFE`` -- the hardest case,
 because a fault that goes unnoticed is reported as safe. Each fault of
 :data:`~circumsense.sim.faults.FAULT_KINDS` runs on its own from 1.0 s to 1.5 s on unit 0
-(``dead``, ``stuck``, ``saturation``) or on the whole ring / link; the host polls the pipeline
+(:data:`~circumsense.sim.faults.UNIT_FAULT_KINDS`) or on the whole ring / link; the host polls the pipeline
 every 5 ms between frames, as a session loop with a read timeout does. Reported per fault:
 
 - ``time_to_unknown_ms``: first report with an affected unit ``UNKNOWN``, minus the fault's start;
@@ -30,7 +30,7 @@ from circumsense.experiments.base import ExperimentContext, SectionResult
 from circumsense.kinematics import Robot
 from circumsense.messages import MapUpdate, Zone
 from circumsense.pipeline import Pipeline
-from circumsense.sim.faults import FAULT_KINDS, Fault, FaultInjector
+from circumsense.sim.faults import FAULT_KINDS, UNIT_FAULT_KINDS, Fault, FaultInjector
 from circumsense.sim.motion import Motion, StraightTrajectory
 from circumsense.sim.source import SimSource
 from circumsense.sim.world import World
@@ -46,7 +46,7 @@ def run_fault(config: Config, kind: str, seed: int) -> dict[str, float | bool | 
     motion = Motion(robot, StraightTrajectory(tuple(s.length_mm for s in config.segments)))
     source = SimSource(config, World(), motion, seed, mocap=None)
     pipe = Pipeline(config, calibrate_on_stage(source, config, seed=seed))
-    per_unit = kind in ("dead", "stuck", "saturation")
+    per_unit = kind in UNIT_FAULT_KINDS
     affected = np.zeros(config.n_units, dtype=bool)
     if per_unit:
         affected[0] = True

@@ -9,6 +9,10 @@ A :class:`FaultInjector` wraps a stream of ``(RawFrame, Truth)`` pairs (e.g.
 ``stuck``          every conversion of the unit (reading and probe) returns the last reading
                    delivered before the fault began: a frozen conversion, a stale ADC result
 ``saturation``     the unit reads full scale (``magnitude`` counts, 1023 by default), probe too
+``disconnected``   the unit's input is open (ring cable unplugged): nothing holds the pin, so a
+                   reading returns whatever charge the ADC's sample-and-hold kept -- here the last
+                   reading before the fault, wandering by a random walk of 2 counts per frame --
+                   and the pull-up probe lifts the pin to full scale
 ``ambient_flash``  every unit of the frame gains ``magnitude`` counts at once (a lamp), probe
                    conversions too, clipped
 ``link_stall``     no frame is delivered at all (a stalled USB link)
@@ -32,7 +36,9 @@ from circumsense.errors import ConfigError
 from circumsense.io.protocol import FrameDecoder, encode_frame
 from circumsense.messages import RawFrame
 
-FAULT_KINDS = ("dead", "stuck", "saturation", "ambient_flash", "link_stall", "corruption")
+FAULT_KINDS = ("dead", "stuck", "saturation", "disconnected", "ambient_flash", "link_stall", "corruption")
+#: The faults of single units (the others act on every unit of the frame or on the link).
+UNIT_FAULT_KINDS = ("dead", "stuck", "saturation", "disconnected")
 
 
 @dataclass(frozen=True)
@@ -46,7 +52,7 @@ class Fault:
     t_start_s, t_end_s : float
         Active for frames with ``t_start_s <= t < t_end_s``, s.
     unit_channels : tuple of int
-        Channels affected by per-unit faults (dead, stuck, saturation); ignored by the others.
+        Channels affected by per-unit faults (:data:`UNIT_FAULT_KINDS`); ignored by the others.
     magnitude : float
         Saturation level (counts), flash size (counts) or byte-corruption probability per frame.
     """
@@ -127,6 +133,14 @@ class FaultInjector:
             value = self._stuck_value.setdefault(i, last[ch].copy())
         elif fault.kind == "saturation":
             value = self._magnitude(fault)
+        elif fault.kind == "disconnected":
+            last = self._last_readings if self._last_readings is not None else r
+            held = self._stuck_value.setdefault(i, last[ch].copy())
+            held += self.rng.normal(0.0, 2.0, held.shape)
+            r[ch] = np.clip(np.rint(held), 0.0, self.full_scale)
+            if p is not None:
+                p[ch] = self.full_scale
+            return replace(frame, readings_counts=r, probe_counts=p)
         elif fault.kind == "ambient_flash":
             r = np.minimum(r + self._magnitude(fault), self.full_scale)
             p = None if p is None else np.minimum(p + self._magnitude(fault), self.full_scale)
