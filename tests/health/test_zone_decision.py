@@ -28,10 +28,11 @@ def _pipe(config: Config = CONFIG) -> Pipeline:
     return Pipeline(config, fit_calibration(d, v, config.unit_names(), model="logistic4"))
 
 
-def _zones(counts: np.ndarray, config: Config = CONFIG) -> np.ndarray:
-    """Zones of a (n_frames, 4) count series through a fresh pipeline, shape (n_frames, 4)."""
+def _zones(counts: np.ndarray, config: Config = CONFIG, probe: np.ndarray | None = None) -> np.ndarray:
+    """Zones of a (n_frames, 4) count series (and its pull-up probe readings) through a fresh pipeline."""
     pipe = _pipe(config)
-    return np.array([pipe.step(RawFrame(t_s=k / 100, seq=k, readings_counts=c, cable_lengths_mm=Q)).zones
+    return np.array([pipe.step(RawFrame(t_s=k / 100, seq=k, readings_counts=c, cable_lengths_mm=Q,
+                                        probe_counts=None if probe is None else probe[k])).zones
                      for k, c in enumerate(counts)])
 
 
@@ -56,6 +57,22 @@ def test_a_single_50_count_spike_never_changes_a_zone(noise: float, sign: float)
         spiky = base.copy()
         spiky[k, unit] += sign * 50.0
         np.testing.assert_array_equal(_zones(spiky, config), expected)
+
+
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_a_spike_on_the_reading_or_on_its_pull_up_probe_never_changes_a_zone(sign: float) -> None:
+    """The same with the firmware's probe (protocol v2): a ±50-count spike on either conversion must not
+    look like a stuck, grounded or open input to the health checks."""
+    gaps = [0.97, 1.03, 1.97, 2.03]
+    base = _series(gaps, 120, 1.07)
+    probe = np.round(base + (1023.0 - base) * 1.2 / 36.2 + np.random.default_rng(9).normal(0, 1.07, base.shape))
+    expected = _zones(base, CONFIG, probe)
+    assert not (expected[30:] == Zone.UNKNOWN).any()
+    for k, unit in ((30, 0), (61, 1), (95, 2), (77, 3)):
+        for which in ("reading", "probe"):
+            spiky, spiky_probe = base.copy(), probe.copy()
+            (spiky if which == "reading" else spiky_probe)[k, unit] += sign * 50.0
+            np.testing.assert_array_equal(_zones(spiky, CONFIG, spiky_probe), expected)
 
 
 def test_a_true_step_into_intrusion_is_reported_on_its_third_sample() -> None:
