@@ -84,8 +84,9 @@ class MocapAligner:
 class WireLoop:
     """Carry simulated frames through the wire protocol, as the firmware and the serial reader do.
 
-    Each frame is encoded exactly as the Arduino firmware sends it (protocol v1: sync, sequence,
-    device µs, counts, CRC-16) and decoded by the host's :class:`~circumsense.io.protocol.FrameDecoder`,
+    Each frame is encoded exactly as the Arduino firmware sends it (sync, sequence, device µs, counts,
+    and the pull-up probe counts when the frame has them -- protocol v2 -- else v1; CRC-16) and
+    decoded by the host's :class:`~circumsense.io.protocol.FrameDecoder`,
     so the demo exercises the same byte path as real hardware (without the port itself; ``sim://``
     adds the port). The cable lengths travel beside, as the actuation input does.
     """
@@ -95,10 +96,11 @@ class WireLoop:
 
     def carry(self, frame: RawFrame) -> RawFrame:
         device_us = frame.device_t_us if frame.device_t_us is not None else round(frame.t_s * 1e6)
-        wire = encode_frame(frame.seq & 0xFFFF, device_us & 0xFFFFFFFF, frame.readings_counts)
+        wire = encode_frame(frame.seq & 0xFFFF, device_us & 0xFFFFFFFF, frame.readings_counts, frame.probe_counts)
         (decoded,) = self.decoder.feed(wire)
         return RawFrame(t_s=frame.t_s, seq=frame.seq, readings_counts=decoded.readings_counts,
-                        cable_lengths_mm=frame.cable_lengths_mm, device_t_us=device_us)
+                        cable_lengths_mm=frame.cable_lengths_mm, device_t_us=device_us,
+                        probe_counts=decoded.probe_counts)
 
 
 @dataclass

@@ -7,12 +7,14 @@ import numpy as np
 from circumsense.messages import MapUpdate, RawFrame
 
 
-def make_frame(i: int, n_channels: int = 4) -> RawFrame:
-    """A frame with awkward floats (not exactly representable in decimal) and a NaN channel."""
+def make_frame(i: int, n_channels: int = 4, probe: bool = False) -> RawFrame:
+    """A frame with awkward floats (not exactly representable in decimal) and a NaN channel;
+    with ``probe``, pull-up probe readings as awkward (and one NaN) as well."""
     readings = np.array([512.0 + i, 1 / 3 + i, np.nan, 1023.0])[:n_channels]
+    probe_counts = np.array([530.0 + i, 2 / 3 + i, 0.1 + 0.2, np.nan])[:n_channels] if probe else None
     return RawFrame(t_s=0.1 + i * 0.01, seq=i, readings_counts=readings,
                     cable_lengths_mm=np.array([60.0, 60.0 - i * 1e-3, 60.0 + np.pi]),
-                    device_t_us=10_000 * i)
+                    device_t_us=10_000 * i, probe_counts=probe_counts)
 
 
 def make_update(i: int, n_units: int = 4) -> MapUpdate:

@@ -50,6 +50,34 @@ def test_replay_of_a_sim_recording_is_bit_identical(sim_recording) -> None:
     assert result.truths == 300  # the sim port's truth side channel, matched by seq
     assert result.summary["frames"] == 300
     assert not result.truncated
+    # the simulator fills the pull-up probe, so sim:// sends protocol v2 and every frame carries it
+    assert result.probe_frames == 300
+
+
+def test_recorded_probes_are_the_ones_the_port_sent(sim_recording) -> None:
+    """The probes replayed are bit for bit those on the wire: decode the same sim:// stream
+    again (seeded, so the same bytes) and compare frame by frame."""
+    import serial
+
+    from circumsense.io import sim_port
+    from circumsense.io.protocol import decode_all
+
+    sim_port.register()
+    port = serial.serial_for_url("sim://?seed=3&pace=fast&frames=300")
+    try:
+        wire = {f.seq: f for f in decode_all(port.read(300 * 64))}
+    finally:
+        port.close()
+    frames = list(RecordingReader(sim_recording).frames())
+    assert len(frames) == 300
+    for f in frames:
+        sent = wire[f.seq]
+        np.testing.assert_array_equal(f.readings_counts, sent.readings_counts)
+        if sent.probe_counts is None:
+            assert f.probe_counts is None
+        else:
+            assert f.probe_counts is not None
+            assert f.probe_counts.tobytes() == np.asarray(sent.probe_counts, dtype=np.float64).tobytes()
 
 
 def test_recording_carries_config_and_a_usable_calibration(sim_recording) -> None:

@@ -34,11 +34,11 @@ def _bits(a: np.ndarray) -> list[int]:
     return [struct.unpack("<Q", struct.pack("<d", float(x)))[0] for x in np.asarray(a).ravel()]
 
 
-def _record(path, n: int) -> None:
+def _record(path, n: int, probe: bool = False) -> None:
     cfg = load_config()
     with Recorder(path, cfg, None) as rec:
         for i in range(n):
-            rec.write_frame(make_frame(i))
+            rec.write_frame(make_frame(i, probe=probe))
             rec.write_update(make_update(i))
             rec.write_truth(0.1 + i * 0.01, {"gap_mm": [1.0, 2.0, math.nan, 4.0]}, seq=i)
 
@@ -71,18 +71,23 @@ def test_mcap_reader_sees_every_channel_and_count(tmp_path) -> None:
         assert n == 25
 
 
-def test_round_trip_frames_updates_config_exactly(tmp_path) -> None:
+@pytest.mark.parametrize("probe", [False, True], ids=["v1-no-probe", "v2-probe"])
+def test_round_trip_frames_updates_config_exactly(tmp_path, probe: bool) -> None:
     path = tmp_path / "r.mcap"
-    _record(path, 10)
+    _record(path, 10, probe=probe)
     rd = RecordingReader(path)
     assert rd.config == load_config()
     frames = list(rd.frames())
     assert len(frames) == 10
     for i, fr in enumerate(frames):
-        ref = make_frame(i)
+        ref = make_frame(i, probe=probe)
         assert _bits(fr.readings_counts) == _bits(ref.readings_counts)  # NaN and 1/3 exact
         assert _bits(fr.cable_lengths_mm) == _bits(ref.cable_lengths_mm)
         assert fr.t_s == ref.t_s and fr.seq == ref.seq and fr.device_t_us == ref.device_t_us
+        if ref.probe_counts is None:
+            assert fr.probe_counts is None
+        else:
+            assert fr.probe_counts is not None and _bits(fr.probe_counts) == _bits(ref.probe_counts)
     ups = list(rd.map_updates())
     assert all(updates_equal(u, make_update(i)) for i, u in enumerate(ups))
     assert not updates_equal(ups[0], ups[1])
@@ -93,13 +98,44 @@ def test_round_trip_frames_updates_config_exactly(tmp_path) -> None:
 
 @given(st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=1, max_size=8))
 def test_frame_json_float_round_trip_is_bit_exact(values: list[float]) -> None:
-    """Every float64 (NaN → null, ±inf → strings) survives JSON encoding bit for bit."""
-    frame = RawFrame(t_s=1.5, seq=7, readings_counts=np.array(values), cable_lengths_mm=np.array(values))
+    """Every float64 (NaN → null, ±inf → strings) survives JSON encoding bit for bit, readings and probes."""
+    frame = RawFrame(t_s=1.5, seq=7, readings_counts=np.array(values), cable_lengths_mm=np.array(values),
+                     probe_counts=np.array(values[::-1]))
     back = frame_from_dict(json.loads(json.dumps(frame_to_dict(frame), allow_nan=False)))
-    exp = [b if not math.isnan(v) else None for v, b in zip(values, _bits(np.array(values)), strict=True)]
-    got = [b if not math.isnan(v) else None for v, b in zip(back.readings_counts, _bits(back.readings_counts),
-                                                            strict=True)]
-    assert got == exp
+
+    def bits(a: np.ndarray) -> list[int | None]:
+        return [b if not math.isnan(v) else None for v, b in zip(a, _bits(a), strict=True)]
+
+    assert bits(back.readings_counts) == bits(np.array(values))
+    assert back.probe_counts is not None and bits(back.probe_counts) == bits(np.array(values[::-1]))
+
+
+def test_raw_frame_probe_is_null_when_absent_and_in_the_schema() -> None:
+    """Without a probe the field is written as null; the schema declares it optional (not required)."""
+    from circumsense.io.recording import SCHEMAS
+
+    assert frame_to_dict(make_frame(0))["probe_counts"] is None
+    assert frame_to_dict(make_frame(0, probe=True))["probe_counts"][3] is None  # NaN probe
+    schema = SCHEMAS["raw_frames"]
+    assert "probe_counts" in schema["properties"] and "probe_counts" not in schema["required"]
+
+
+def test_recording_made_before_probes_still_loads(tmp_path) -> None:
+    """A raw_frames message as recordings before wire protocol v2 wrote it (no probe_counts key at
+    all) reads back as a frame with probe_counts None, beside frames that carry probes."""
+    path = tmp_path / "old.mcap"
+    old = frame_to_dict(make_frame(0))
+    del old["probe_counts"]
+    with Recorder(path, load_config(), None) as rec:
+        rec._write("raw_frames", 0.1, old)  # the message exactly as the old frame_to_dict made it
+        rec.write_frame(make_frame(1, probe=True))
+    frames = list(RecordingReader(path).frames())
+    assert [f.seq for f in frames] == [0, 1]
+    assert frames[0].probe_counts is None
+    assert _bits(frames[0].readings_counts) == _bits(make_frame(0).readings_counts)
+    assert frames[1].probe_counts is not None
+    assert _bits(frames[1].probe_counts) == _bits(make_frame(1, probe=True).probe_counts)
+    assert [f.probe_counts is None for f in ReplaySource(path)] == [True, False]
 
 
 def test_config_round_trip_keeps_radians_and_paths() -> None:
@@ -140,10 +176,13 @@ def test_reader_errors_name_the_file(tmp_path) -> None:
 
 def test_replay_source_yields_the_recorded_frames(tmp_path) -> None:
     path = tmp_path / "r.mcap"
-    _record(path, 12)
+    _record(path, 12, probe=True)
     src = ReplaySource(path, pace="fast")
-    seqs = [f.seq for f in src]
-    assert seqs == list(range(12))
+    frames = list(src)
+    assert [f.seq for f in frames] == list(range(12))
+    for f in frames:
+        ref = make_frame(f.seq, probe=True).probe_counts
+        assert f.probe_counts is not None and ref is not None and _bits(f.probe_counts) == _bits(ref)
     assert src.read(0.0) is None
     assert src.health().frames_ok == 12
     src.close()

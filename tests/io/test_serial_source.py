@@ -126,6 +126,44 @@ def test_corruption_resyncs_counts_losses_exactly_and_never_delivers_a_bad_frame
     assert h.resync_bytes > 0
 
 
+def test_v2_probes_arrive_as_probe_counts_and_v1_frames_have_none(pty_pair) -> None:
+    """A device sending v2 frames (readings and pull-up probes), then v1 frames (an older
+    firmware): each RawFrame carries exactly its own probes, or None."""
+    master, path = pty_pair
+
+    def probe_for(seq: int) -> np.ndarray:
+        return np.minimum(readings_for(seq) + 30, 1023)
+
+    data = b"".join(encode_frame(i, i * 10_000, readings_for(i), probe_for(i)) for i in range(50))
+    data += b"".join(_frame(i) for i in range(50, 60))
+    with SerialSource(path, CFG) as src:
+        assert wait_for(lambda: src.health().connected)
+        for k in range(0, len(data), 53):
+            os.write(master, data[k:k + 53])
+        frames = _drain(src, 60)
+        h = src.health()
+    assert [f.seq for f in frames] == list(range(60))
+    for f in frames[:50]:
+        np.testing.assert_array_equal(f.readings_counts, readings_for(f.seq))
+        assert f.probe_counts is not None and f.probe_counts.dtype == np.float64
+        np.testing.assert_array_equal(f.probe_counts, probe_for(f.seq))
+    assert all(f.probe_counts is None for f in frames[50:])
+    assert (h.mode, h.crc_errors, h.frames_lost) == ("binary", 0, 0)
+
+
+def test_probes_are_padded_and_cut_like_the_readings(pty_pair) -> None:
+    """A 2-channel device on a 4-channel configuration: the missing channels' probes are NaN too."""
+    master, path = pty_pair
+    with SerialSource(path, CFG) as src:
+        assert wait_for(lambda: src.health().connected)
+        os.write(master, b"".join(encode_frame(i, i * 10_000, [100, 200], [130, 228]) for i in range(3)))
+        frames = _drain(src, 3)
+    assert len(frames) == 3
+    for f in frames:
+        np.testing.assert_array_equal(f.readings_counts, [100, 200, np.nan, np.nan])
+        np.testing.assert_array_equal(f.probe_counts, [130, 228, np.nan, np.nan])
+
+
 def test_csv_lines_are_detected_and_numbered_by_the_host(pty_pair) -> None:
     master, path = pty_pair
     with SerialSource(path, CFG) as src:
@@ -245,11 +283,11 @@ def test_sim_port_yields_protocol_frames_through_pyserial() -> None:
     import serial
 
     from circumsense.io import sim_port
-    from circumsense.io.protocol import decode_all
+    from circumsense.io.protocol import MAX_FRAME_LEN, decode_all
 
     sim_port.register()
     port = serial.serial_for_url("sim://?seed=1&pace=fast&frames=20&channels=4")
-    data = port.read(20 * 20)
+    data = port.read(20 * MAX_FRAME_LEN)  # every frame there is: the port ends after 20
     port.close()
     frames = decode_all(data)
     assert [f.seq for f in frames] == list(range(20))
@@ -258,6 +296,65 @@ def test_sim_port_yields_protocol_frames_through_pyserial() -> None:
     with SerialSource("sim://?seed=1&pace=fast&frames=50", CFG) as src:
         got = _drain(src, 50)
     assert [f.seq for f in got] == list(range(50))
+
+
+def _fake_sim_gen(with_probe: bool):
+    """Stand-in for the simulator behind sim://: (counts, probe or None, truth) per frame."""
+    for k in itertools.count():
+        counts = (np.arange(4) * 100 + k) % 1000.0
+        yield counts, (counts + 25.0 if with_probe else None), {"k": k}
+
+
+@pytest.mark.parametrize("with_probe", [True, False], ids=["probe->v2", "no-probe->v1"])
+def test_sim_port_sends_v2_with_probes_and_v1_without(with_probe: bool) -> None:
+    """sim:// encodes what the simulated frame has: probes -> protocol v2 frames, none -> v1."""
+    from circumsense.io.protocol import decode_all, frame_length
+    from circumsense.io.sim_port import SimDevice, parse_sim_url
+
+    dev = SimDevice(parse_sim_url("sim://?seed=1&pace=fast&frames=5&channels=4"))
+    dev._gen = _fake_sim_gen(with_probe)
+    data = b"".join(iter(dev.next_bytes, None))
+    version = 2 if with_probe else 1
+    assert len(data) == 5 * frame_length(4, version)
+    assert {data[i * frame_length(4, version) + 2] for i in range(5)} == {version}
+    frames = decode_all(data)
+    assert [f.seq for f in frames] == list(range(5))
+    for k, f in enumerate(frames):
+        counts = (np.arange(4) * 100 + k) % 1000.0
+        np.testing.assert_array_equal(f.readings_counts, counts)
+        if with_probe:
+            np.testing.assert_array_equal(f.probe_counts, counts + 25.0)
+        else:
+            assert f.probe_counts is None
+
+
+def test_sim_port_probes_reach_the_serial_source() -> None:
+    """The simulator fills the probe: through sim://, SerialSource delivers it as RawFrame.probe_counts."""
+    with SerialSource("sim://?seed=4&pace=fast&frames=20", CFG) as src:
+        got = _drain(src, 20)
+    assert len(got) == 20
+    assert all(f.probe_counts is not None and f.probe_counts.shape == (CFG.n_channels,) for f in got)
+    # a live input behind its load resistor always rises under the pull-up
+    assert all(np.all(f.probe_counts > f.readings_counts) for f in got if f.probe_counts is not None)
+
+
+def test_demo_wire_loop_carries_probes_through_the_codec() -> None:
+    """The demo's WireLoop: encode -> decode keeps readings and probes, or no probe at all."""
+    from circumsense.demo import WireLoop
+    from circumsense.messages import RawFrame
+
+    loop = WireLoop(4)
+    q = np.array([60.0, 60.0, 60.0])
+    with_probe = RawFrame(t_s=0.01, seq=1, readings_counts=np.array([1.0, 2, 3, 1023]), cable_lengths_mm=q,
+                          device_t_us=10_000, probe_counts=np.array([40.0, 41, 42, 1023]))
+    without = RawFrame(t_s=0.02, seq=2, readings_counts=np.array([5.0, 6, 7, 8]), cable_lengths_mm=q,
+                       device_t_us=20_000)
+    a, b = loop.carry(with_probe), loop.carry(without)
+    np.testing.assert_array_equal(a.readings_counts, with_probe.readings_counts)
+    np.testing.assert_array_equal(a.probe_counts, [40.0, 41, 42, 1023])
+    assert b.probe_counts is None
+    np.testing.assert_array_equal(b.readings_counts, without.readings_counts)
+    assert loop.decoder.errors == 0
 
 
 def test_sim_port_faults_show_up_as_counted_losses() -> None:

@@ -5,7 +5,7 @@ is in :data:`SCHEMAS` and documented in docs/recording.md)::
 
     /circumsense/config        once, at start: the Config, so a recording replays alone
     /circumsense/calibration   once, at start: the Calibration
-    /circumsense/raw_frames    every RawFrame
+    /circumsense/raw_frames    every RawFrame (probe_counts optional: null or absent without a probe)
     /circumsense/actuation     the cable lengths, whenever they change
     /circumsense/ranges        filtered readings, gaps, statuses
     /circumsense/zones         zone per unit
@@ -75,7 +75,10 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "title": "circumsense.RawFrame", "type": "object",
         "properties": {"t_s": _NUM, "seq": {"type": "integer"},
                        "device_t_us": {"type": ["integer", "null"]},
-                       "readings_counts": _ARR, "cable_lengths_mm": _ARR},
+                       "readings_counts": _ARR, "cable_lengths_mm": _ARR,
+                       "probe_counts": {"type": ["array", "null"], "items": _NUM,
+                                        "description": "pull-up probe readings (wire protocol v2), counts; "
+                                                       "null or absent when the source has none"}},
         "required": ["t_s", "seq", "device_t_us", "readings_counts", "cable_lengths_mm"],
     },
     "actuation": {
@@ -222,14 +225,18 @@ def frame_to_dict(frame: RawFrame) -> dict[str, Any]:
     return {"t_s": _enc_float(frame.t_s), "seq": int(frame.seq),
             "device_t_us": None if frame.device_t_us is None else int(frame.device_t_us),
             "readings_counts": to_jsonable(frame.readings_counts),
-            "cable_lengths_mm": to_jsonable(frame.cable_lengths_mm)}
+            "cable_lengths_mm": to_jsonable(frame.cable_lengths_mm),
+            "probe_counts": None if frame.probe_counts is None else to_jsonable(frame.probe_counts)}
 
 
 def frame_from_dict(d: dict[str, Any]) -> RawFrame:
+    """Rebuild a frame; ``probe_counts`` is optional (recordings made before protocol v2 have none)."""
+    probe = d.get("probe_counts")
     return RawFrame(t_s=_dec_float(d["t_s"]), seq=int(d["seq"]),
                     readings_counts=_fnd(d["readings_counts"], 1),
                     cable_lengths_mm=_fnd(d["cable_lengths_mm"], 1),
-                    device_t_us=None if d.get("device_t_us") is None else int(d["device_t_us"]))
+                    device_t_us=None if d.get("device_t_us") is None else int(d["device_t_us"]),
+                    probe_counts=None if probe is None else _fnd(probe, 1))
 
 
 def update_to_dict(u: MapUpdate) -> dict[str, Any]:

@@ -1,7 +1,8 @@
 """Replay a recording through the pipeline and compare with what was recorded.
 
 The pipeline is rebuilt from the recording's own config and calibration; each
-raw frame is stepped and the update compared with the recorded update of the
+raw frame (with its pull-up probe readings, when it has them: the health check
+uses them) is stepped and the update compared with the recorded update of the
 same index by :func:`~circumsense.io.recording.updates_equal` (bit-identical,
 NaN equal to NaN, ``compute_s`` ignored). With recorded truth (a ``sim://``
 session) the run is also scored by :class:`circumsense.evaluation.Evaluator`
@@ -32,6 +33,7 @@ class ReplayResult:
     first_mismatch_seq: int | None = None
     truncated: bool = False
     truths: int = 0
+    probe_frames: int = 0  #: frames that carried pull-up probe readings (wire protocol v2)
     summary: dict[str, Any] = field(default_factory=dict)
 
 
@@ -82,6 +84,7 @@ def replay_recording(path: str | Path, pace: str = "fast", evaluate: bool = Fals
         if on_step is not None:
             on_step(frame, update)
         result.frames += 1
+        result.probe_frames += frame.probe_counts is not None
         ref = next(recorded, None)
         if ref is not None:
             result.compared += 1

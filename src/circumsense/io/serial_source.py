@@ -1,4 +1,4 @@
-"""Live frames from a serial port (SPEC §5, §6; wire protocol v1 in firmware/PROTOCOL.md).
+"""Live frames from a serial port (SPEC §5, §6; wire protocol v1/v2 in firmware/PROTOCOL.md).
 
 :class:`SerialSource` opens any pyserial URL (``/dev/ttyACM0``, a pty path,
 ``socket://host:port``, ``loop://``, ``sim://``), reads bytes in a thread,
@@ -8,6 +8,10 @@ the consumer. It never blocks the pipeline and never takes the process down:
 
 - **Bounded queue, drop-oldest.** When the consumer falls behind, the oldest
   frame is discarded and ``frames_dropped`` counted; the newest data wins.
+- **Probe readings.** Protocol v2 frames carry each channel's pull-up probe
+  conversion beside its reading; they arrive as ``RawFrame.probe_counts`` (padded
+  or cut to the configured channels like the readings). v1 frames and CSV lines
+  have none: ``probe_counts`` is ``None``.
 - **Sequence accounting.** The device's u16 sequence number is unwrapped; every
   jump of ``d > 1`` counts one ``seq_gaps`` and ``d - 1`` ``frames_lost``
   (frames that left the device but never arrived whole: CRC failures,
@@ -180,7 +184,7 @@ class SerialSource:
     config : Config
         Gives the channel count frames are padded/cut to and the straight cables.
     baud : int
-        Baud rate (protocol v1: 250000).
+        Baud rate (the firmware's protocol v1/v2: 250000).
     actuation : ActuationInput, optional
         Sampled at each frame's time; straight cables from ``config`` if omitted.
     queue_size : int
@@ -369,6 +373,13 @@ class SerialSource:
         for wf in frames:
             self._deliver(wf, arrival_s)
 
+    def _fit_channels(self, values: np.ndarray) -> np.ndarray:
+        """``values`` padded with NaN or cut to the configured channel count."""
+        fixed = np.full(self._n_channels, np.nan)
+        k = min(self._n_channels, values.shape[0])
+        fixed[:k] = values[:k]
+        return fixed
+
     def _deliver(self, wf: Any, arrival_s: float) -> None:
         raw_seq = getattr(wf, "seq", None)
         seq = self._seq.next(None if raw_seq is None else int(raw_seq))
@@ -381,18 +392,18 @@ class SerialSource:
             t_s = self._clock.host_time_s(int(dev_us), arrival_s)
             device_t_us = int(dev_us)
         readings = np.asarray(wf.readings_counts, dtype=np.float64)
+        raw_probe = getattr(wf, "probe_counts", None)
+        probe = None if raw_probe is None else np.asarray(raw_probe, dtype=np.float64)
         if readings.shape[0] != self._n_channels:
             if not self._channel_mismatch_logged:
                 log.warning("serial: device sends %d channels, configuration reads %d; padding with NaN "
                             "or cutting", readings.shape[0], self._n_channels)
                 self._channel_mismatch_logged = True
-            fixed = np.full(self._n_channels, np.nan)
-            k = min(self._n_channels, readings.shape[0])
-            fixed[:k] = readings[:k]
-            readings = fixed
+            readings = self._fit_channels(readings)
+            probe = None if probe is None else self._fit_channels(probe)
         q_mm = self._straight_mm.copy() if self.actuation is None else self.actuation.sample(t_s)
         frame = RawFrame(t_s=t_s, seq=seq, readings_counts=readings, cable_lengths_mm=q_mm,
-                         device_t_us=device_t_us)
+                         device_t_us=device_t_us, probe_counts=probe)
         with self._cond:
             if len(self._queue) >= self._queue_size:
                 self._queue.popleft()

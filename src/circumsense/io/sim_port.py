@@ -1,8 +1,11 @@
 """``sim://``: a simulated Arduino behind a pyserial URL (no hardware needed).
 
 ``serial.serial_for_url("sim://?seed=1&rate=100&channels=4")`` returns a port
-whose bytes are protocol v1 frames (or CSV lines) from the simulator, produced
-in real time at ``rate`` Hz (or as fast as they are read with ``pace=fast``).
+whose bytes are binary frames (or CSV lines) from the simulator, produced in real
+time at ``rate`` Hz (or as fast as they are read with ``pace=fast``). A simulated
+frame with pull-up probe readings (``RawFrame.probe_counts``, as the firmware's
+default build sends) goes out as protocol v2, one without as v1; more than 13
+channels do not fit a v2 frame and go out as v1 without the probes.
 Call :func:`register` once (``SerialSource`` does) so pyserial finds the
 ``circumsense.io.protocol_sim`` handler.
 
@@ -11,7 +14,7 @@ URL options (all optional)::
     seed=0          simulator seed (int)
     rate=100        frame rate, Hz (default: the configuration's rate_hz)
     channels=4      channels per frame (default: the configuration's n_channels)
-    format=binary   "binary" (protocol v1) or "csv" (lines of analogRead values)
+    format=binary   "binary" (protocol v2 with probes, else v1) or "csv" (lines of analogRead values)
     pace=realtime   "realtime" (frames due by the wall clock) or "fast" (on demand)
     fault=...       comma-separated faults, each NAME:P with probability P per frame:
                     flip:P     flip one random bit of the frame
@@ -151,16 +154,23 @@ def calibrate_sim(config: Config, seed: int) -> Any:
                            source=f"sim displacement stage, seed {seed}")
 
 
-def _sim_readings(config: Config, seed: int, n_channels: int) -> Iterator[tuple[np.ndarray, Any]]:
-    """(counts (n_channels,), truth) per frame from the simulator."""
+def _fit_channels(values: Any, n_channels: int) -> np.ndarray:
+    """``values`` cut, or padded with 0 counts (a grounded input), to ``n_channels``."""
+    counts = np.asarray(values, dtype=np.float64)
+    out = np.zeros(n_channels)
+    k = min(n_channels, counts.shape[0])
+    out[:k] = counts[:k]
+    return out
+
+
+def _sim_readings(config: Config, seed: int, n_channels: int) -> Iterator[tuple[np.ndarray, np.ndarray | None, Any]]:
+    """(counts (n_channels,), probe counts (n_channels,) or None, truth) per frame from the simulator."""
     sim = make_sim_source(config, seed)
     while True:
         frame, truth = sim.next_frame()
-        counts = np.asarray(frame.readings_counts, dtype=np.float64)
-        out = np.zeros(n_channels)
-        k = min(n_channels, counts.shape[0])
-        out[:k] = counts[:k]
-        yield out, truth
+        probe = getattr(frame, "probe_counts", None)
+        yield (_fit_channels(frame.readings_counts, n_channels),
+               None if probe is None else _fit_channels(probe, n_channels), truth)
 
 
 class SimDevice:
@@ -189,12 +199,12 @@ class SimDevice:
 
     def next_bytes(self) -> bytes | None:
         """The bytes of the next frame (faulty if asked; ``b""`` if dropped), ``None`` at the end."""
-        from circumsense.io.protocol import encode_frame
+        from circumsense.io.protocol import MAX_CHANNELS_BY_VERSION, encode_frame
 
         if self.options.frames is not None and self.seq >= self.options.frames:
             return None
         try:
-            counts, truth = next(self._gen)
+            counts, probe_counts, truth = next(self._gen)
         except StopIteration:
             return None
         seq = self.seq
@@ -204,7 +214,10 @@ class SimDevice:
         if self.options.format == "csv":
             data = (",".join(str(int(v)) for v in readings) + "\n").encode("ascii")
         else:
-            data = encode_frame(seq & 0xFFFF, device_t_us & 0xFFFFFFFF, readings)
+            probe = None
+            if probe_counts is not None and self.n_channels <= MAX_CHANNELS_BY_VERSION[2]:
+                probe = np.clip(np.round(probe_counts), 0, 1023).astype(np.int64)
+            data = encode_frame(seq & 0xFFFF, device_t_us & 0xFFFFFFFF, readings, probe)
         faults = self.options.faults
         rng = self._rng
         if faults:
