@@ -1,7 +1,8 @@
 # circumsense firmware for the Arduino UNO (ATmega328P @ 16 MHz) and its simavr harness.
 #
-#   make                          firmware, 4 channels at 100 Hz -> build/circumsense.elf, .hex
+#   make                          firmware, 4 channels at 100 Hz, protocol v2 -> build/circumsense.elf, .hex
 #   make CHANNELS=2 RATE_HZ=1000  other channel count (1..6 = A0..A5) / rate (31..2000 Hz)
+#   make PROBE=0                  no pull-up liveness probe: protocol v1, as before v2
 #   make sim                      the simavr harness -> build/circumsense-sim
 #   make flash PORT=/dev/ttyACM0  upload with avrdude (Arduino bootloader)
 #   make size | clean
@@ -11,6 +12,7 @@
 
 CHANNELS ?= 4
 RATE_HZ ?= 100
+PROBE ?= 1
 F_CPU ?= 16000000UL
 PORT ?= /dev/ttyACM0
 BUILD_DIR ?= build
@@ -22,7 +24,7 @@ AVR_SIZE ?= avr-size
 CC ?= cc
 
 MCU = atmega328p
-CFLAGS_AVR = -mmcu=$(MCU) -DF_CPU=$(F_CPU) -DCHANNELS=$(CHANNELS) -DRATE_HZ=$(RATE_HZ) \
+CFLAGS_AVR = -mmcu=$(MCU) -DF_CPU=$(F_CPU) -DCHANNELS=$(CHANNELS) -DRATE_HZ=$(RATE_HZ) -DPROBE=$(PROBE) \
 	-Os -std=gnu99 -Wall -Wextra $(WERROR) -ffunction-sections -fdata-sections
 LDFLAGS_AVR = -mmcu=$(MCU) -Wl,--gc-sections
 
@@ -36,9 +38,9 @@ all: $(BUILD_DIR)/circumsense.elf $(BUILD_DIR)/circumsense.hex
 $(BUILD_DIR):
 	mkdir -p $@
 
-# the config stamp rebuilds the firmware when CHANNELS or RATE_HZ change
+# the config stamp rebuilds the firmware when CHANNELS, RATE_HZ or PROBE change
 $(BUILD_DIR)/config.stamp: FORCE | $(BUILD_DIR)
-	@echo "CHANNELS=$(CHANNELS) RATE_HZ=$(RATE_HZ) F_CPU=$(F_CPU)" > $@.tmp
+	@echo "CHANNELS=$(CHANNELS) RATE_HZ=$(RATE_HZ) PROBE=$(PROBE) F_CPU=$(F_CPU)" > $@.tmp
 	@cmp -s $@.tmp $@ || mv $@.tmp $@
 	@rm -f $@.tmp
 

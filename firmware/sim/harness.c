@@ -15,6 +15,20 @@
  *   --realtime       pace simulated time to the wall clock (default: as fast as possible)
  *   --linger-ms MS   (with --pty) keep the pty open MS ms after the end (default 200)
  *   --freq HZ        CPU clock (default 16000000)
+ *   --load-ohm R     each channel's source resistance, ohm (default 1200): the sensor's
+ *                    load resistor to ground, behind which its --mv voltage is produced
+ *   --pullup-ohm R   the ATmega328P's internal pull-up, ohm (default 35000; datasheet 20-50 k)
+ *   --stiff A,B,..   channels driven by a 0 ohm source (a shorted or stuck node): the
+ *                    pull-up cannot move them
+ *   --trace-adc      one line per conversion on stderr: "adc t_us ch pullup mv counts"
+ *
+ * Inputs are physical: each channel is a Thevenin source, its voltage V behind --load-ohm.
+ * When a conversion starts (simavr raises ADC_IRQ_OUT_TRIGGER with the conversion's mux
+ * as the firmware sets ADSC; the real ADC samples 1.5 ADC clocks later) the harness reads
+ * PORTC, DDRC and MCUCR from data space; if that channel's pull-up is on (PORTC bit set,
+ * DDRC bit input, PUD clear) the pin sits at the divider
+ *     V_pin = (V + Vcc r) / (1 + r),   r = R_load / R_pullup,
+ * else at V. simavr then converts V_pin: floor(V_pin / Vcc * 1023).
  *
  * Bytes the pty cannot take (no reader, buffer full) are dropped and counted, as on a
  * real serial line; the program always stops by itself after --seconds.
@@ -39,6 +53,12 @@
 
 #define MAX_CH 8
 #define MAX_STEPS 100000
+
+/* ATmega328P data-space addresses (I/O address + 0x20) of the registers the pull-up depends on */
+#define ADDR_DDRC 0x27
+#define ADDR_PORTC 0x28
+#define ADDR_MCUCR 0x55
+#define BIT_PUD 4
 
 typedef struct {
     double t_ms;
@@ -71,6 +91,56 @@ static void out_flush(void)
         bytes_out += (unsigned long long)w;
     }
     out_len = 0;
+}
+
+/* The analog side: source voltages, their resistance and the pull-up. */
+typedef struct {
+    avr_t *avr;
+    avr_irq_t *adc_irq[MAX_CH];
+    int src_mv[MAX_CH];
+    int stiff[MAX_CH];
+    double load_ohm, pullup_ohm;
+    int trace;
+} analog_t;
+
+static analog_t analog;
+
+static int pin_mv(const analog_t *a, int ch, int pullup)
+{
+    double v = (double)a->src_mv[ch], vcc = (double)a->avr->vcc, r;
+    if (!pullup || a->stiff[ch]) {
+        return a->src_mv[ch];
+    }
+    r = a->load_ohm / a->pullup_ohm;
+    return (int)((v + vcc * r) / (1.0 + r) + 0.5);
+}
+
+/* A conversion starts: put the channel's pin voltage, with or without its pull-up, on the ADC. */
+static void adc_trigger_cb(struct avr_irq_t *irq, uint32_t value, void *param)
+{
+    analog_t *a = (analog_t *)param;
+    union {
+        avr_adc_mux_t mux;
+        uint32_t v;
+    } e;
+    int ch, pullup, mv;
+    uint8_t bit;
+    (void)irq;
+    e.v = value;
+    if (e.mux.kind != ADC_MUX_SINGLE || e.mux.src >= MAX_CH) {
+        return;
+    }
+    ch = (int)e.mux.src;
+    bit = (uint8_t)(1U << (ch & 7));
+    pullup = ch < 8 && (a->avr->data[ADDR_PORTC] & bit) && !(a->avr->data[ADDR_DDRC] & bit) &&
+             !(a->avr->data[ADDR_MCUCR] & (1U << BIT_PUD));
+    mv = pin_mv(a, ch, pullup);
+    avr_raise_irq(a->adc_irq[ch], (uint32_t)mv);
+    if (a->trace) {
+        fprintf(stderr, "adc %llu %d %d %d %u\n",
+                (unsigned long long)(a->avr->cycle * 1000000ULL / a->avr->frequency), ch, pullup, mv,
+                (unsigned)((uint32_t)mv * 0x3FFU / (uint32_t)a->avr->vcc));
+    }
 }
 
 static void uart_out_cb(struct avr_irq_t *irq, uint32_t value, void *param)
@@ -180,7 +250,8 @@ static void usage(void)
 {
     fprintf(stderr,
             "usage: circumsense-sim [--seconds S] [--mv A,B,..] [--schedule FILE|-] [--pty [--wait]]\n"
-            "                       [--realtime] [--linger-ms MS] [--freq HZ] firmware.elf\n");
+            "                       [--realtime] [--linger-ms MS] [--freq HZ] [--load-ohm R]\n"
+            "                       [--pullup-ohm R] [--stiff A,B,..] [--trace-adc] firmware.elf\n");
 }
 
 int main(int argc, char **argv)
@@ -191,11 +262,14 @@ int main(int argc, char **argv)
     unsigned long freq = 16000000UL;
     int mv_const[MAX_CH] = {0};
     int n_const = 0;
+    int stiff_list[MAX_CH];
+    int n_stiff = 0;
+    double load_ohm = 1200.0, pullup_ohm = 35000.0;
+    int trace_adc = 0;
     int master = -1, slave = -1;
     char slave_name[256];
     elf_firmware_t fw;
     avr_t *avr;
-    avr_irq_t *adc_irq[MAX_CH];
     int i, next_step = 0;
 
     for (i = 1; i < argc; i++) {
@@ -220,6 +294,26 @@ int main(int argc, char **argv)
             linger_ms = atoi(argv[++i]);
         } else if (!strcmp(a, "--freq") && i + 1 < argc) {
             freq = strtoul(argv[++i], NULL, 10);
+        } else if (!strcmp(a, "--load-ohm") && i + 1 < argc) {
+            load_ohm = atof(argv[++i]);
+        } else if (!strcmp(a, "--pullup-ohm") && i + 1 < argc) {
+            pullup_ohm = atof(argv[++i]);
+        } else if (!strcmp(a, "--stiff") && i + 1 < argc) {
+            int k;
+            n_stiff = parse_mv_list(argv[++i], stiff_list);
+            for (k = 0; k < n_stiff; k++) {
+                if (stiff_list[k] < 0 || stiff_list[k] >= MAX_CH) {
+                    n_stiff = -1;
+                    break;
+                }
+            }
+            if (n_stiff < 0) {
+                fprintf(stderr, "circumsense-sim: --stiff expects comma-separated channels 0..%d, got %s\n",
+                        MAX_CH - 1, argv[i]);
+                return 2;
+            }
+        } else if (!strcmp(a, "--trace-adc")) {
+            trace_adc = 1;
         } else if (a[0] == '-') {
             usage();
             return 2;
@@ -229,6 +323,10 @@ int main(int argc, char **argv)
     }
     if (!elf || seconds <= 0.0) {
         usage();
+        return 2;
+    }
+    if (!(load_ohm >= 0.0) || !(pullup_ohm > 0.0)) {
+        fprintf(stderr, "circumsense-sim: --load-ohm must be >= 0 and --pullup-ohm > 0 (ohm)\n");
         return 2;
     }
     if (schedule && load_schedule(schedule) != 0) {
@@ -290,10 +388,20 @@ int main(int argc, char **argv)
     }
     avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_UART_GETIRQ('0'), UART_IRQ_OUTPUT), uart_out_cb,
                             NULL);
-    for (i = 0; i < MAX_CH; i++) {
-        adc_irq[i] = avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_ADC0 + i);
-        avr_raise_irq(adc_irq[i], (uint32_t)(i < n_const ? mv_const[i] : 0));
+    analog.avr = avr;
+    analog.load_ohm = load_ohm;
+    analog.pullup_ohm = pullup_ohm;
+    analog.trace = trace_adc;
+    for (i = 0; i < n_stiff; i++) {
+        analog.stiff[stiff_list[i]] = 1;
     }
+    for (i = 0; i < MAX_CH; i++) {
+        analog.adc_irq[i] = avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_ADC0 + i);
+        analog.src_mv[i] = i < n_const ? mv_const[i] : 0;
+        avr_raise_irq(analog.adc_irq[i], (uint32_t)analog.src_mv[i]);
+    }
+    avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_ADC_GETIRQ, ADC_IRQ_OUT_TRIGGER), adc_trigger_cb,
+                            &analog);
 
     {
         const avr_cycle_count_t end = (avr_cycle_count_t)(seconds * (double)freq);
@@ -307,7 +415,8 @@ int main(int argc, char **argv)
                    (double)avr->cycle >= steps[next_step].t_ms * 1e-3 * (double)freq) {
                 int c;
                 for (c = 0; c < steps[next_step].n; c++) {
-                    avr_raise_irq(adc_irq[c], (uint32_t)steps[next_step].mv[c]);
+                    /* the next conversion's trigger applies it, with the pull-up if on */
+                    analog.src_mv[c] = steps[next_step].mv[c];
                 }
                 next_step++;
             }

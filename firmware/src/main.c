@@ -2,8 +2,15 @@
  * circumsense firmware for the Arduino UNO (ATmega328P @ 16 MHz), bare-metal avr-libc.
  *
  * Samples CHANNELS analog inputs (A0..A{CHANNELS-1}, AVcc = 5 V reference) at RATE_HZ,
- * paced by Timer1 in CTC mode, and sends one binary frame of wire protocol v1 per
- * sample at 250000 baud (see ../PROTOCOL.md).
+ * paced by Timer1 in CTC mode, and sends one binary frame per sample at 250000 baud
+ * (see ../PROTOCOL.md): wire protocol v2 with PROBE=1 (the default), v1 with PROBE=0.
+ *
+ * Liveness probe (PROBE=1): after each channel's normal conversion (pull-up off, so the
+ * reading is unaffected) the channel is converted a second time with the pin's internal
+ * pull-up enabled (PORTC bit set, DDRC bit input), then the pull-up is disabled again.
+ * The sensor output is a phototransistor (a current source) into a load resistor to
+ * ground, so the pull-up adds a known divider and a live input always moves; a stale
+ * conversion, a mux fault or an input shorted to a fixed voltage cannot.
  *
  * Data flow: the Timer1 compare ISR only counts ticks and time; the main loop
  * converts the channels and packs a frame into a TX ring buffer; the UDRE ISR
@@ -28,10 +35,16 @@
 #ifndef RATE_HZ
 #define RATE_HZ 100
 #endif
+#ifndef PROBE
+#define PROBE 1
+#endif
 #define BAUD 250000UL
 
 #if CHANNELS < 1 || CHANNELS > 6
 #error "CHANNELS must be 1..6 (A0..A5 on an Arduino UNO)"
+#endif
+#if PROBE != 0 && PROBE != 1
+#error "PROBE must be 0 (protocol v1, readings only) or 1 (protocol v2, readings and pull-up probes)"
 #endif
 
 /* Timer1 at F_CPU/8 = 2 MHz: one tick = 0.5 us; OCR1A is 16 bits. */
@@ -55,8 +68,15 @@
 
 #define SYNC0 0xA5
 #define SYNC1 0x5A
+#if PROBE
+#define PROTOCOL_VERSION 2
+#define FRAME_LEN (12 + 4 * CHANNELS) /* header, readings, probe readings, CRC */
+#else
 #define PROTOCOL_VERSION 1
-#define FRAME_LEN (12 + 2 * CHANNELS)
+#define FRAME_LEN (12 + 2 * CHANNELS) /* header, readings, CRC */
+#endif
+#define PROBE_OFFSET (10 + 2 * CHANNELS) /* first probe reading (v2) */
+#define CHANNEL_MASK ((uint8_t)((1U << CHANNELS) - 1U))
 
 /* TX ring: power of two so indices wrap with a mask; 8-bit indices. */
 #define TX_SIZE 128U
@@ -114,7 +134,12 @@ static void uart_init(void)
 
 static void adc_init(void)
 {
-    DIDR0 = (uint8_t)((1U << CHANNELS) - 1U); /* digital input buffers off on used pins */
+    DDRC &= (uint8_t)~CHANNEL_MASK;  /* inputs (the reset state, stated) */
+    PORTC &= (uint8_t)~CHANNEL_MASK; /* pull-ups off: the normal readings never see them */
+#if PROBE
+    MCUCR &= (uint8_t)~_BV(PUD); /* pull-ups not disabled globally (the reset state, stated) */
+#endif
+    DIDR0 = CHANNEL_MASK; /* digital input buffers off on used pins (the pull-up still works) */
     ADMUX = _BV(REFS0);                       /* AVcc reference, right-adjusted */
     ADCSRA = _BV(ADEN) | _BV(ADPS2) | _BV(ADPS1) | _BV(ADPS0); /* 125 kHz ADC clock */
 }
@@ -191,6 +216,19 @@ int main(void)
             uint16_t v = adc_read(i);
             frame[10U + 2U * i] = (uint8_t)v;
             frame[11U + 2U * i] = (uint8_t)(v >> 8);
+#if PROBE
+            {
+                /* The pull-up is on for this pin's probe conversion only; nothing else
+                 * writes PORTC, so the read-modify-write needs no interrupt lock. */
+                uint8_t bit = (uint8_t)(1U << i);
+                uint16_t p;
+                PORTC |= bit;
+                p = adc_read(i);
+                PORTC &= (uint8_t)~bit;
+                frame[PROBE_OFFSET + 2U * i] = (uint8_t)p;
+                frame[PROBE_OFFSET + 1U + 2U * i] = (uint8_t)(p >> 8);
+            }
+#endif
         }
         crc = crc16_ccitt_false(&frame[2], FRAME_LEN - 4U);
         frame[FRAME_LEN - 2] = (uint8_t)crc;

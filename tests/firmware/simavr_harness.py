@@ -8,8 +8,13 @@ a pseudo-terminal it owns (:func:`harness_pty`).
 Typical use::
 
     from simavr_harness import build, run_harness
-    fw = build(channels=4, rate_hz=100)
+    fw = build(channels=4, rate_hz=100)                              # protocol v2 (probe on)
     data = run_harness(fw, [1000, 2000, 3000, 4000], seconds=1.0)   # raw UART bytes
+    fw1 = build(channels=4, rate_hz=100, probe=False)                # protocol v1
+
+Each input is a source voltage behind the sensor's load resistor (``--load-ohm``, 1200 Ω);
+the firmware's pull-up probe sees the divider against ``--pullup-ohm`` (35 kΩ):
+:func:`probe_mv` is the same formula. ``--stiff`` channels are 0 Ω sources.
 
 Tests in tests/firmware/ import this module by name (pytest puts their folder on
 ``sys.path``); code elsewhere can load it with ``importlib`` from its path.
@@ -43,6 +48,17 @@ def toolchain_missing() -> str | None:
     return None
 
 
+LOAD_OHM = 1200.0  #: the harness's default source resistance: the sensor's load resistor (SPEC BOM)
+PULLUP_OHM = 35000.0  #: the harness's default pull-up (ATmega328P datasheet: 20-50 kΩ)
+VCC_MV = 5000.0
+
+
+def probe_mv(mv: float, load_ohm: float = LOAD_OHM, pullup_ohm: float = PULLUP_OHM) -> float:
+    """Pin voltage with the pull-up on: ``(V + Vcc r) / (1 + r)``, ``r = R_load / R_pullup``, mV."""
+    r = load_ohm / pullup_ohm
+    return (mv + VCC_MV * r) / (1.0 + r)
+
+
 @dataclass(frozen=True)
 class Firmware:
     """A built firmware image and the harness that runs it."""
@@ -51,15 +67,21 @@ class Firmware:
     harness: Path
     channels: int
     rate_hz: int
+    probe: bool = True
+
+    @property
+    def version(self) -> int:
+        """The wire protocol version this image sends (2 with the probe, 1 without)."""
+        return 2 if self.probe else 1
 
 
-def build(channels: int = 4, rate_hz: int = 100, build_dir: Path | None = None) -> Firmware:
-    """Build firmware (CHANNELS, RATE_HZ) and harness with ``make``; a no-op when up to date.
+def build(channels: int = 4, rate_hz: int = 100, build_dir: Path | None = None, probe: bool = True) -> Firmware:
+    """Build firmware (CHANNELS, RATE_HZ, PROBE) and harness with ``make``; a no-op when up to date.
 
     Each configuration gets its own build directory (default
-    ``firmware/build/sim-c{channels}-r{rate_hz}``).
+    ``firmware/build/sim-c{channels}-r{rate_hz}``, with ``-v1`` appended for ``probe=False``).
     """
-    out = build_dir or FIRMWARE_DIR / "build" / f"sim-c{channels}-r{rate_hz}"
+    out = build_dir or FIRMWARE_DIR / "build" / f"sim-c{channels}-r{rate_hz}{'' if probe else '-v1'}"
     cmd = [
         "make",
         "-s",
@@ -68,16 +90,18 @@ def build(channels: int = 4, rate_hz: int = 100, build_dir: Path | None = None) 
         f"BUILD_DIR={out}",
         f"CHANNELS={channels}",
         f"RATE_HZ={rate_hz}",
+        f"PROBE={int(probe)}",
         "all",
         "sim",
     ]
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if proc.returncode != 0:
         raise RuntimeError(f"firmware build failed ({' '.join(cmd)}):\n{proc.stdout}\n{proc.stderr}")
-    return Firmware(out / "circumsense.elf", out / "circumsense-sim", channels, rate_hz)
+    return Firmware(out / "circumsense.elf", out / "circumsense-sim", channels, rate_hz, probe)
 
 
-def _args(fw: Firmware, voltages_mv: Sequence[int], seconds: float, schedule: str | None, tmp: Path) -> list[str]:
+def _args(fw: Firmware, voltages_mv: Sequence[int], seconds: float, schedule: str | None, tmp: Path,
+          stiff: Sequence[int] = ()) -> list[str]:
     args = [str(fw.harness), "--seconds", repr(float(seconds))]
     if voltages_mv:
         args += ["--mv", ",".join(str(int(v)) for v in voltages_mv)]
@@ -85,28 +109,64 @@ def _args(fw: Firmware, voltages_mv: Sequence[int], seconds: float, schedule: st
         path = tmp / "schedule.txt"
         path.write_text(schedule)
         args += ["--schedule", str(path)]
+    if stiff:
+        args += ["--stiff", ",".join(str(int(c)) for c in stiff)]
     return args
 
 
+def _run(fw: Firmware, voltages_mv: Sequence[int], seconds: float, schedule: str | None, timeout_s: float,
+         stiff: Sequence[int], extra: Sequence[str]) -> subprocess.CompletedProcess[bytes]:
+    with tempfile.TemporaryDirectory() as tmp:
+        args = [*_args(fw, voltages_mv, seconds, schedule, Path(tmp), stiff), *extra, str(fw.elf)]
+        proc = subprocess.run(args, capture_output=True, timeout=timeout_s, check=False)
+    if proc.returncode != 0:
+        raise RuntimeError(f"harness failed ({proc.returncode}): {proc.stderr.decode(errors='replace')}")
+    return proc
+
+
 def run_harness(
-    fw: Firmware, voltages_mv: Sequence[int], seconds: float, schedule: str | None = None, timeout_s: float = 60.0
+    fw: Firmware, voltages_mv: Sequence[int], seconds: float, schedule: str | None = None, timeout_s: float = 60.0,
+    stiff: Sequence[int] = (),
 ) -> bytes:
     """Run the firmware for ``seconds`` of simulated time; return every byte its UART sent.
 
     Parameters
     ----------
     voltages_mv : sequence of int
-        Constant input of ADC0, ADC1, ..., mV (0..5000 maps to 0..1023 counts).
+        Constant source voltage of ADC0, ADC1, ..., mV (0..5000 maps to 0..1023 counts),
+        each behind the 1.2 kΩ load resistor (what the pull-up probe divides against).
     schedule : str, optional
         Lines ``"t_ms mv0 mv1 ..."``: from simulated ``t_ms`` on, the channels take
         these voltages (applied after ``voltages_mv``).
+    stiff : sequence of int, optional
+        Channels driven by a 0 Ω source: the pull-up cannot move them (a stuck node).
     """
-    with tempfile.TemporaryDirectory() as tmp:
-        args = [*_args(fw, voltages_mv, seconds, schedule, Path(tmp)), str(fw.elf)]
-        proc = subprocess.run(args, capture_output=True, timeout=timeout_s, check=False)
-    if proc.returncode != 0:
-        raise RuntimeError(f"harness failed ({proc.returncode}): {proc.stderr.decode(errors='replace')}")
-    return proc.stdout
+    return _run(fw, voltages_mv, seconds, schedule, timeout_s, stiff, ()).stdout
+
+
+@dataclass(frozen=True)
+class Conversion:
+    """One ADC conversion as the harness fed it (``--trace-adc``)."""
+
+    t_us: int  #: simulated time the conversion started, µs
+    channel: int
+    pullup: bool  #: whether the channel's pull-up was on (PORTC bit set, DDRC bit input)
+    pin_mv: int  #: the voltage the harness put on the pin, mV
+    counts: int  #: what simavr's ADC makes of it: floor(mV · 1023 / 5000)
+
+
+def run_harness_traced(
+    fw: Firmware, voltages_mv: Sequence[int], seconds: float, stiff: Sequence[int] = (), timeout_s: float = 60.0
+) -> tuple[bytes, list[Conversion]]:
+    """Like :func:`run_harness`, and every conversion the harness fed the ADC, in order."""
+    proc = _run(fw, voltages_mv, seconds, None, timeout_s, stiff, ("--trace-adc",))
+    trace = []
+    for line in proc.stderr.decode(errors="replace").splitlines():
+        parts = line.split()
+        if len(parts) == 6 and parts[0] == "adc":
+            t_us, ch, pullup, mv, counts = (int(p) for p in parts[1:])
+            trace.append(Conversion(t_us, ch, bool(pullup), mv, counts))
+    return proc.stdout, trace
 
 
 @contextmanager

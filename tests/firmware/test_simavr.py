@@ -2,6 +2,10 @@
 
 Expected readings: the UNO's ADC with the AVcc = 5 V reference gives
 ``round(V / 5 V · 1023)`` counts within ±2 (simavr truncates, the datasheet allows ±2 LSB).
+Expected probes (protocol v2, the default build): each source V sits behind the sensor's
+1.2 kΩ load resistor, so with the pin's 35 kΩ pull-up on the pin reads
+``(V + 5 V · r) / (1 + r)``, ``r = 1.2 / 35``: a shift of ``(1023 − reading) · 0.0331`` counts
+(34 counts at 0 V, 7 at 4 V). A ``--stiff`` (0 Ω) channel does not move.
 Expected timing: Timer1 CTC at F_CPU/8 = 2 MHz with OCR1A = 2e6/RATE_HZ - 1, so frame k
 is stamped k · 1e6/RATE_HZ µs after boot and carries seq k (the first tick is k = 1).
 """
@@ -12,7 +16,18 @@ import time
 
 import numpy as np
 import pytest
-from simavr_harness import Firmware, build, harness_pty, run_harness, start, toolchain_missing
+from simavr_harness import (
+    LOAD_OHM,
+    PULLUP_OHM,
+    Firmware,
+    build,
+    harness_pty,
+    probe_mv,
+    run_harness,
+    run_harness_traced,
+    start,
+    toolchain_missing,
+)
 
 from circumsense.io.protocol import FrameDecoder, WireFrame, frame_length
 
@@ -22,8 +37,20 @@ pytestmark = [
 ]
 
 
-def expected_counts(mv: list[int]) -> np.ndarray:
+def expected_counts(mv: list[int] | list[float] | np.ndarray) -> np.ndarray:
     return np.round(np.asarray(mv) / 5000.0 * 1023.0)
+
+
+def expected_shift(mv: list[int] | np.ndarray) -> np.ndarray:
+    """probe − reading of a live channel, counts: the pull-up divider (module docstring)."""
+    mv = np.asarray(mv, dtype=np.float64)
+    return (probe_mv(mv) - mv) / 5000.0 * 1023.0
+
+
+def probes(frames: list[WireFrame]) -> np.ndarray:
+    """The frames' probe readings, shape (n_frames, n_channels); every frame must carry them."""
+    assert all(f.probe_counts is not None for f in frames)
+    return np.stack([f.probe_counts for f in frames if f.probe_counts is not None])
 
 
 def decode(data: bytes) -> tuple[list[WireFrame], FrameDecoder]:
@@ -38,13 +65,16 @@ def fw4() -> Firmware:
 
 
 def test_default_firmware_4ch_100hz(fw4: Firmware) -> None:
-    """2 s at 100 Hz: 199 or 200 clean frames, seq 1, 2, ..., 10 000 µs apart, readings = V/5·1023 ± 2."""
+    """2 s at 100 Hz: 199 or 200 clean v2 frames, seq 1, 2, ..., 10 000 µs apart, readings = V/5·1023 ± 2,
+    each with its probe readings."""
     mv = [0, 1250, 3300, 5000]
     data = run_harness(fw4, mv, seconds=2.0)
     frames, dec = decode(data)
     assert dec.errors == 0 and dec.resync_bytes == 0
     assert 198 <= len(frames) <= 200
-    assert len(data) == len(frames) * frame_length(4)
+    assert fw4.version == 2 and data[2] == 2
+    assert len(data) == len(frames) * frame_length(4, version=2)
+    assert probes(frames).shape == (len(frames), 4)
     seq = np.array([f.seq for f in frames])
     t_us = np.array([f.device_t_us for f in frames], dtype=np.int64)
     assert seq[0] == 1 and np.all(np.diff(seq) == 1)
@@ -68,9 +98,11 @@ def test_schedule_changes_inputs_at_the_given_time(fw4: Firmware) -> None:
     assert all(abs(f.readings_counts[3] - 818) <= 2 for f in frames)
 
 
-def test_2ch_at_1khz_keeps_up() -> None:
-    """1 kHz × 2 channels = 16 kB/s < 25 kB/s at 250 kbaud: no frame dropped, 1000 µs apart."""
-    fw = build(channels=2, rate_hz=1000)
+@pytest.mark.parametrize("probe", [True, False], ids=["v2-probe", "v1"])
+def test_2ch_at_1khz_keeps_up(probe: bool) -> None:
+    """1 kHz × 2 channels with probes: 4 conversions (~430 µs) and 20 B per 1 ms tick, 20 kB/s
+    < 25 kB/s at 250 kbaud (simavr: 22.7): no frame dropped, 1000 µs apart. Without: 16 B."""
+    fw = build(channels=2, rate_hz=1000, probe=probe)
     frames, dec = decode(run_harness(fw, [2500, 100], seconds=0.5))
     assert dec.errors == 0
     assert len(frames) >= 495
@@ -78,26 +110,119 @@ def test_2ch_at_1khz_keeps_up() -> None:
     assert np.all(np.diff([f.device_t_us for f in frames]) == 1000)
     assert all(f.n_channels == 2 for f in frames)
     assert np.all(np.abs(np.stack([f.readings_counts for f in frames]) - expected_counts([2500, 100])) <= 2)
+    if probe:
+        shift = probes(frames) - np.stack([f.readings_counts for f in frames])
+        assert np.all(np.abs(shift - expected_shift([2500, 100])) <= 2)
+    else:
+        assert all(f.probe_counts is None for f in frames)
 
 
-def test_overload_drops_whole_frames_and_seq_gaps_show_it() -> None:
-    """6 ch at 2 kHz needs 48 kB/s (> 25 kB/s) and 6 × 104 µs of ADC per 500 µs tick.
+def test_4ch_with_probes_keeps_up_at_800hz_not_at_1khz() -> None:
+    """The documented limit (firmware/README.md): 4 channels with probes are 8 conversions and a
+    28 B frame per sample, ~1080 µs of CPU (ADC ~860 µs, the bitwise CRC ~160 µs). At 800 Hz
+    (22.4 kB/s, under simavr's 22.7 kB/s UART) nothing is lost; at 1 kHz the sampling and the
+    UART fall behind and whole frames are dropped, seen as seq gaps (~810 frames/s arrive)."""
+    fw = build(channels=4, rate_hz=800)
+    frames, dec = decode(run_harness(fw, [1000, 2000, 3000, 4000], seconds=0.5))
+    assert dec.errors == 0 and len(frames) >= 395
+    assert np.all(np.diff([f.seq for f in frames]) == 1)
+    fw = build(channels=4, rate_hz=1000)
+    frames, dec = decode(run_harness(fw, [1000, 2000, 3000, 4000], seconds=0.5))
+    assert dec.errors == 0
+    assert np.any(np.diff([f.seq for f in frames]) > 1) and 350 <= len(frames) <= 450
+
+
+@pytest.mark.parametrize(
+    ("probe", "lo", "hi"),
+    [(False, 350, 520), (True, 250, 330)],
+    ids=["v1", "v2-probe"],
+)
+def test_overload_drops_whole_frames_and_seq_gaps_show_it(probe: bool, lo: int, hi: int) -> None:
+    """6 ch at 2 kHz: far more than the ADC and the UART can do in a 500 µs tick.
 
     The firmware must never block or send a torn frame: every frame that arrives is
     valid, time stamps stay tied to seq (t = 500 µs · seq), and the loss shows as gaps.
-    About one tick in two is sampled (ADC) and the UART carries ~950 frames/s of 24 B
-    (simavr counts 11 bits per byte: 22.7 kB/s), so ~470 frames arrive in 0.5 s.
+    v1: about one tick in two is sampled (6 conversions + CRC ≈ 820 µs) and the UART
+    carries ~950 frames/s of 24 B (simavr counts 11 bits per byte: 22.7 kB/s), so ~470
+    frames arrive in 0.5 s. v2: 12 conversions + CRC ≈ 1580 µs per sample (~630 samples/s)
+    and 36 B frames (~630 frames/s on the UART), so ~315 arrive.
     """
-    fw = build(channels=6, rate_hz=2000)
+    fw = build(channels=6, rate_hz=2000, probe=probe)
     data = run_harness(fw, [100, 200, 300, 400, 500, 600], seconds=0.5)
     frames, dec = decode(data)
     assert dec.errors == 0 and dec.resync_bytes == 0
+    assert {f.probe_counts is not None for f in frames} == {probe}
     seq = np.array([f.seq for f in frames])
     t_us = np.array([f.device_t_us for f in frames])
     assert np.all(t_us == 500 * seq)
     gaps = np.diff(seq)
     assert np.all(gaps >= 1) and np.any(gaps > 1)
-    assert 350 <= len(frames) <= 520
+    assert lo <= len(frames) <= hi
+
+
+@pytest.mark.parametrize("mv", [0, 1000, 2500, 4000])
+def test_probe_minus_reading_is_the_pullup_divider_on_every_channel(fw4: Firmware, mv: int) -> None:
+    """All four channels at 0, 1, 2.5, 4 V: probe − reading = (V_probe − V)/5 V · 1023 ± 2 counts
+    (34.0, 27.1, 17.0 and 6.8 counts), and the reading itself is unaffected by the pull-up."""
+    frames, dec = decode(run_harness(fw4, [mv] * 4, seconds=0.3))
+    assert dec.errors == 0 and len(frames) >= 25
+    readings = np.stack([f.readings_counts for f in frames])
+    assert np.all(np.abs(readings - expected_counts([mv] * 4)) <= 2)
+    assert np.all(np.abs(probes(frames) - readings - expected_shift([mv] * 4)) <= 2)
+
+
+def test_each_channel_gets_its_own_divider(fw4: Firmware) -> None:
+    """Different voltages per channel, rotated so each channel sees each one: the probe follows
+    the channel's own source, not a neighbour's (the pull-up bit and the mux agree)."""
+    levels = [0, 1000, 2500, 4000]
+    for k in range(4):
+        mv = levels[k:] + levels[:k]
+        frames, _ = decode(run_harness(fw4, mv, seconds=0.1))
+        shift = probes(frames) - np.stack([f.readings_counts for f in frames])
+        assert np.all(np.abs(shift - expected_shift(mv)) <= 2), (mv, shift[0])
+
+
+def test_firmware_receives_exactly_the_values_the_harness_computed(fw4: Firmware) -> None:
+    """Trace every conversion the harness fed: per sample, channel 0 without then with its
+    pull-up, then channel 1, ...; the pull-up is never on for a normal reading; the pin sits at
+    V (off) or at the divider (on); and the frame carries exactly the counts simavr made of them."""
+    mv = [0, 1000, 2500, 4000]
+    data, trace = run_harness_traced(fw4, mv, seconds=0.1)
+    frames, _ = decode(data)
+    assert len(frames) >= 8 and len(trace) >= 8 * len(frames)
+    for k, f in enumerate(frames):
+        conv = trace[8 * k : 8 * k + 8]
+        assert [(c.channel, c.pullup) for c in conv] == [(ch, on) for ch in range(4) for on in (False, True)]
+        for ch in range(4):
+            off, on = conv[2 * ch], conv[2 * ch + 1]
+            assert off.pin_mv == mv[ch]
+            assert on.pin_mv == round(probe_mv(mv[ch], LOAD_OHM, PULLUP_OHM))
+            assert (f.readings_counts[ch], f.probe_counts[ch]) == (off.counts, on.counts)  # type: ignore[index]
+            assert (off.counts, on.counts) == (off.pin_mv * 1023 // 5000, on.pin_mv * 1023 // 5000)
+
+
+def test_stiff_channel_ignores_the_pullup(fw4: Firmware) -> None:
+    """Channels 1 and 3 driven by a 0 Ω source (a shorted or stuck node): probe = reading ± 1,
+    while the live channels 0 and 2 still shift by the divider."""
+    mv = [1000, 1000, 2500, 2500]
+    frames, dec = decode(run_harness(fw4, mv, seconds=0.3, stiff=[1, 3]))
+    assert dec.errors == 0 and len(frames) >= 25
+    shift = probes(frames) - np.stack([f.readings_counts for f in frames])
+    assert np.all(np.abs(shift[:, [1, 3]]) <= 1)
+    assert np.all(np.abs(shift[:, [0, 2]] - expected_shift([1000, 2500])) <= 2)
+    assert np.all(shift[:, [0, 2]] >= 15)
+
+
+def test_probe_0_build_sends_v1_without_touching_the_pullups() -> None:
+    """``make PROBE=0``: protocol v1 frames as before v2, one conversion per channel, no pull-up."""
+    fw = build(channels=4, rate_hz=100, probe=False)
+    data, trace = run_harness_traced(fw, [0, 1250, 3300, 5000], seconds=0.5)
+    frames, dec = decode(data)
+    assert fw.version == 1 and data[2] == 1
+    assert dec.errors == 0 and len(data) == len(frames) * frame_length(4, version=1)
+    assert all(f.probe_counts is None for f in frames)
+    assert not any(c.pullup for c in trace) and len(trace) >= 4 * len(frames)
+    assert np.all(np.abs(np.stack([f.readings_counts for f in frames]) - expected_counts([0, 1250, 3300, 5000])) <= 2)
 
 
 def test_pty_bridge_with_pyserial(fw4: Firmware) -> None:
@@ -132,3 +257,13 @@ def test_build_refuses_impossible_configuration(tmp_path, var: str, value: int, 
     """The UNO has A0-A5 only, and Timer1 at 2 MHz cannot count periods longer than 32.8 ms."""
     with pytest.raises(RuntimeError, match=message):
         build(**{var.lower(): value}, build_dir=tmp_path)  # type: ignore[arg-type]
+
+
+def test_build_refuses_an_unknown_probe_setting(tmp_path) -> None:
+    import subprocess
+
+    from simavr_harness import FIRMWARE_DIR
+
+    proc = subprocess.run(["make", "-s", "-C", str(FIRMWARE_DIR), f"BUILD_DIR={tmp_path}", "PROBE=2", "all"],
+                          capture_output=True, text=True, check=False)
+    assert proc.returncode != 0 and "PROBE must be 0" in proc.stderr

@@ -1,7 +1,9 @@
 """The real firmware under simavr, through a pseudo-terminal, into SerialSource and the pipeline.
 
 ADC voltages are chosen from a known calibration curve so that each unit sits at a known
-gap; the map must report those gaps. This is the hardware path end to end, minus the board.
+gap; the map must report those gaps. This is the hardware path end to end, minus the board,
+with the firmware's default protocol v2: the pull-up probes reach the health check, which
+must find every unit live.
 """
 
 from __future__ import annotations
@@ -42,6 +44,7 @@ def test_firmware_adc_values_become_the_expected_gaps(fw4: Firmware) -> None:
     mv = [round(float(c + 0.5) / 1023.0 * 5000.0) for c in np.round(counts)]
     pipe = Pipeline(config, calib)
     updates = []
+    frames = []
     with harness_pty(fw4, mv, seconds=1.0) as (path, proc):
         source = SerialSource(path, config, reconnect=False)
         try:
@@ -50,6 +53,7 @@ def test_firmware_adc_values_become_the_expected_gaps(fw4: Firmware) -> None:
             while time.monotonic() < t_end and len(updates) < 60:
                 frame = source.read(timeout_s=0.5)
                 if frame is not None:
+                    frames.append(frame)
                     updates.append(pipe.step(frame))
             health = source.health()
         finally:
@@ -63,3 +67,6 @@ def test_firmware_adc_values_become_the_expected_gaps(fw4: Firmware) -> None:
     assert last.zones.tolist() == [Zone.INTRUSION, Zone.WARNING, Zone.WARNING, Zone.SAFE]
     seqs = [u.seq for u in updates]
     assert np.all(np.diff(seqs) == 1)
+    # the default firmware sends protocol v2: every frame carries the live inputs' pull-up probes
+    assert all(f.probe_counts is not None and np.all(f.probe_counts > f.readings_counts) for f in frames)
+    assert not any(last.reasons), last.reasons
