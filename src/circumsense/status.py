@@ -1,4 +1,4 @@
-"""Live terminal status: zones per unit, gaps, frame rate, link health.
+"""Live terminal status: zones per unit, gaps (and why a unit is unknown), frame rate, link health.
 
 On a terminal the status is redrawn in place a few times a second; when output
 is a pipe or a file (CI, logs) one plain line is printed per ``every_s`` instead.
@@ -16,6 +16,8 @@ import numpy as np
 from circumsense.messages import MapUpdate, Zone
 
 _ZONE_TEXT = {Zone.UNKNOWN: "UNKNOWN", Zone.SAFE: "safe", Zone.WARNING: "WARNING", Zone.INTRUSION: "INTRUSION"}
+_REASON_CHARS = 72  #: an UNKNOWN unit's reason is shown up to this many characters
+
 _ANSI = {Zone.UNKNOWN: "\x1b[90m", Zone.SAFE: "\x1b[32m", Zone.WARNING: "\x1b[33m", Zone.INTRUSION: "\x1b[1;31m"}
 
 
@@ -28,6 +30,9 @@ def format_status(update: MapUpdate, unit_names: list[str], fps: float, extra: s
         gap = update.gap_mm[i]
         gap_text = f"{gap:5.2f} mm" if np.isfinite(gap) else "   —    "
         text = f"{name:>10} {_ZONE_TEXT[z]:<9} {gap_text}"
+        if z == Zone.UNKNOWN and i < len(update.reasons) and update.reasons[i]:
+            reason = update.reasons[i]
+            text += f"  ({reason if len(reason) <= _REASON_CHARS else reason[:_REASON_CHARS - 1] + '…'})"
         cells.append(f"{_ANSI[z]}{text}\x1b[0m" if color else text)
     shown_t = update.t_s if t_s is None else t_s
     head = f"t = {shown_t:8.2f} s   {fps:6.1f} frames/s   compute {1e3 * update.compute_s:6.3f} ms"

@@ -22,7 +22,7 @@ def add_live_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", type=Path, metavar="FILE", help="configuration TOML (default: shipped)")
     p.add_argument("--calibration", type=Path, metavar="FILE",
                    help="calibration JSON (default: the config's, or a stage calibration for sim://)")
-    p.add_argument("--baud", type=int, default=250000, help="baud rate (protocol v1: 250000)")
+    p.add_argument("--baud", type=int, default=250000, help="baud rate (the firmware: 250000)")
     p.add_argument("--actuation-port", type=int, default=None, metavar="UDP_PORT",
                    help="listen on 127.0.0.1:UDP_PORT for cable lengths, one 'q1,q2,q3' line per "
                         "datagram (docs/hardware.md); 0 picks a free port")

@@ -14,7 +14,7 @@ from circumsense.io.sim_port import SimDevice, parse_sim_url
 
 
 class Serial(SerialBase):
-    """A pyserial port whose far end is a simulated Arduino speaking protocol v1."""
+    """A pyserial port whose far end is a simulated Arduino speaking the firmware's protocol (v2, with probes)."""
 
     is_open: bool
 
