@@ -137,7 +137,9 @@ class Pipeline:
         valid = split_valid(raw)  # one mask for the filter, the fast path and the health checks
         filtered = self.filter.push(raw, valid)
         fast = median_push(self.fast, raw, valid)
-        probe = None if frame.probe_counts is None else self._unit_readings(frame, frame.probe_counts)
+        probe = frame.probe_counts  # read only: no copy when unit i is channel i
+        if probe is not None and not (self._identity_channels and probe.shape == (self.n_channels,)):
+            probe = self._unit_readings(frame, probe)
         unhealthy = self.health.check(frame.t_s, frame.seq, raw, fast, all_finite=valid is None,
                                       probe_counts=probe)
         q = frame.cable_lengths_mm
