@@ -21,6 +21,9 @@
  *   --stiff A,B,..   channels driven by a 0 ohm source (a shorted or stuck node): the
  *                    pull-up cannot move them
  *   --trace-adc      one line per conversion on stderr: "adc t_us ch pullup mv counts"
+ *   --trace-sleep    one line on stderr each time the CPU goes to sleep: "sleep t_us" (the
+ *                    firmware sleeps when a sample is packed and no tick is pending, so the
+ *                    time from a sample's first conversion to the next sleep is its CPU time)
  *
  * Inputs are physical: each channel is a Thevenin source, its voltage V behind --load-ohm.
  * When a conversion starts (simavr raises ADC_IRQ_OUT_TRIGGER with the conversion's mux
@@ -31,7 +34,8 @@
  * else at V. simavr then converts V_pin: floor(V_pin / Vcc * 1023).
  *
  * Bytes the pty cannot take (no reader, buffer full) are dropped and counted, as on a
- * real serial line; the program always stops by itself after --seconds.
+ * real serial line; the program always stops by itself after --seconds. The summary line
+ * on stderr also gives the cycles the CPU was awake (not in SLEEP), the firmware's load.
  * Diagnostics and simavr's own log go to stderr; stdout carries only data.
  */
 #define _GNU_SOURCE
@@ -251,7 +255,8 @@ static void usage(void)
     fprintf(stderr,
             "usage: circumsense-sim [--seconds S] [--mv A,B,..] [--schedule FILE|-] [--pty [--wait]]\n"
             "                       [--realtime] [--linger-ms MS] [--freq HZ] [--load-ohm R]\n"
-            "                       [--pullup-ohm R] [--stiff A,B,..] [--trace-adc] firmware.elf\n");
+            "                       [--pullup-ohm R] [--stiff A,B,..] [--trace-adc] [--trace-sleep]\n"
+            "                       firmware.elf\n");
 }
 
 int main(int argc, char **argv)
@@ -265,7 +270,7 @@ int main(int argc, char **argv)
     int stiff_list[MAX_CH];
     int n_stiff = 0;
     double load_ohm = 1200.0, pullup_ohm = 35000.0;
-    int trace_adc = 0;
+    int trace_adc = 0, trace_sleep = 0;
     int master = -1, slave = -1;
     char slave_name[256];
     elf_firmware_t fw;
@@ -314,6 +319,8 @@ int main(int argc, char **argv)
             }
         } else if (!strcmp(a, "--trace-adc")) {
             trace_adc = 1;
+        } else if (!strcmp(a, "--trace-sleep")) {
+            trace_sleep = 1;
         } else if (a[0] == '-') {
             usage();
             return 2;
@@ -407,6 +414,7 @@ int main(int argc, char **argv)
         const avr_cycle_count_t end = (avr_cycle_count_t)(seconds * (double)freq);
         const avr_cycle_count_t slice = freq / 1000U; /* 1 ms of simulated time */
         avr_cycle_count_t next_check = slice;
+        avr_cycle_count_t awake_cycles = 0;
         const double t0 = now_s();
         int state = cpu_Running;
 
@@ -420,7 +428,19 @@ int main(int argc, char **argv)
                 }
                 next_step++;
             }
-            state = avr_run(avr);
+            {
+                const avr_cycle_count_t before = avr->cycle;
+                const int was = state;
+                state = avr_run(avr);
+                if (was == cpu_Running && state == cpu_Running) {
+                    /* one instruction or an interrupt entry; a call that executes SLEEP also
+                     * skips the sleep, and one that starts asleep is asleep until it wakes */
+                    awake_cycles += avr->cycle - before;
+                }
+                if (trace_sleep && state == cpu_Sleeping && was != cpu_Sleeping) {
+                    fprintf(stderr, "sleep %llu\n", (unsigned long long)(avr->cycle * 1000000ULL / avr->frequency));
+                }
+            }
             if (state == cpu_Done || state == cpu_Crashed) {
                 break;
             }
@@ -438,9 +458,12 @@ int main(int argc, char **argv)
             }
         }
         out_flush();
-        fprintf(stderr, "circumsense-sim: ran %.3f s simulated (%llu cycles) in %.3f s, %llu bytes out, %llu dropped%s\n",
-                (double)avr->cycle / (double)freq, (unsigned long long)avr->cycle, now_s() - t0, bytes_out,
-                bytes_dropped, state == cpu_Crashed ? ", CPU CRASHED" : "");
+        fprintf(stderr,
+                "circumsense-sim: ran %.3f s simulated (%llu cycles, %llu awake) in %.3f s, %llu bytes out, "
+                "%llu dropped%s\n",
+                (double)avr->cycle / (double)freq, (unsigned long long)avr->cycle,
+                (unsigned long long)awake_cycles, now_s() - t0, bytes_out, bytes_dropped,
+                state == cpu_Crashed ? ", CPU CRASHED" : "");
         if (use_pty) {
             usleep((useconds_t)linger_ms * 1000U);
             close(master);
