@@ -23,6 +23,7 @@ Tests in tests/firmware/ import this module by name (pytest puts their folder on
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import subprocess
 import tempfile
@@ -205,6 +206,42 @@ def harness_pty(
             for stream in (proc.stdin, proc.stdout, proc.stderr):
                 if stream is not None:
                     stream.close()
+
+
+PORTABLE_CRC_HEADING = "Portable C"  #: where PROTOCOL.md's portable CRC code block starts
+CRC_CHECK_SOURCE = Path(__file__).resolve().parent / "crc_check.c"
+
+
+def portable_crc_source() -> str:
+    """The first C code block after "Portable C" in firmware/PROTOCOL.md, verbatim."""
+    text = (FIRMWARE_DIR / "PROTOCOL.md").read_text(encoding="utf-8")
+    m = re.compile(r"```c\n(.*?)```", re.S).search(text, text.index(PORTABLE_CRC_HEADING))
+    if m is None:
+        raise RuntimeError("firmware/PROTOCOL.md: no C code block after 'Portable C'")
+    return m.group(1)
+
+
+def build_crc_check(build_dir: Path) -> Path:
+    """Build ``crc_check.c`` (the firmware's ``crc16.h`` beside PROTOCOL.md's portable CRC) for the
+    ATmega328P with the firmware's compiler flags; return the ELF (run it with :func:`run_program`)."""
+    build_dir.mkdir(parents=True, exist_ok=True)
+    (build_dir / "protocol_crc.c").write_text(portable_crc_source(), encoding="utf-8")
+    elf = build_dir / "crc_check.elf"
+    cmd = ["avr-gcc", "-mmcu=atmega328p", "-DF_CPU=16000000UL", "-Os", "-std=gnu99", "-Wall", "-Wextra",
+           "-Werror", f"-I{FIRMWARE_DIR / 'src'}", f"-I{build_dir}", "-o", str(elf), str(CRC_CHECK_SOURCE)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+    if proc.returncode != 0:
+        raise RuntimeError(f"crc_check build failed ({' '.join(cmd)}):\n{proc.stdout}\n{proc.stderr}")
+    return elf
+
+
+def run_program(harness: Path, elf: Path, seconds: float, timeout_s: float = 60.0) -> bytes:
+    """Run any ATmega328P ELF under the harness (inputs at 0 V); return its UART bytes."""
+    proc = subprocess.run([str(harness), "--seconds", repr(float(seconds)), str(elf)], capture_output=True,
+                          timeout=timeout_s, check=False)
+    if proc.returncode != 0:
+        raise RuntimeError(f"harness failed ({proc.returncode}): {proc.stderr.decode(errors='replace')}")
+    return proc.stdout
 
 
 def start(proc: subprocess.Popen[bytes]) -> None:
