@@ -117,19 +117,34 @@ def test_2ch_at_1khz_keeps_up(probe: bool) -> None:
         assert all(f.probe_counts is None for f in frames)
 
 
-def test_4ch_with_probes_keeps_up_at_800hz_not_at_1khz() -> None:
-    """The documented limit (firmware/README.md): 4 channels with probes are 8 conversions and a
-    28 B frame per sample, ~1080 µs of CPU (ADC ~860 µs, the bitwise CRC ~160 µs). At 800 Hz
-    (22.4 kB/s, under simavr's 22.7 kB/s UART) nothing is lost; at 1 kHz the sampling and the
-    UART fall behind and whole frames are dropped, seen as seq gaps (~810 frames/s arrive)."""
-    fw = build(channels=4, rate_hz=800)
-    frames, dec = decode(run_harness(fw, [1000, 2000, 3000, 4000], seconds=0.5))
-    assert dec.errors == 0 and len(frames) >= 395
+@pytest.mark.parametrize(("channels", "rate_hz"), [(1, 1000), (3, 900), (4, 800), (5, 700), (6, 600)])
+def test_keeps_up_with_probes_at_the_documented_rates(channels: int, rate_hz: int) -> None:
+    """The "keeps up" column of firmware/README.md's timing table, rounded down (2 ch: above): with
+    probes, 0.5 s at these rates arrive whole, seq without a gap. Each is bound by the UART now
+    (``12 + 4n`` B per frame against simavr's 22.7 kB/s), no longer by the CPU: 6 ch at 600 Hz
+    needs 1.44 ms of CPU per 1.67 ms tick since the CRC is avr-libc's (1.59 ms before)."""
+    fw = build(channels=channels, rate_hz=rate_hz)
+    frames, dec = decode(run_harness(fw, [1000 + 500 * c for c in range(channels)], seconds=0.5))
+    assert dec.errors == 0 and len(frames) >= rate_hz // 2 - 5
     assert np.all(np.diff([f.seq for f in frames]) == 1)
-    fw = build(channels=4, rate_hz=1000)
-    frames, dec = decode(run_harness(fw, [1000, 2000, 3000, 4000], seconds=0.5))
+
+
+@pytest.mark.parametrize(("channels", "rate_hz", "frames_per_s"), [(4, 1000, 811), (6, 700, 631)])
+def test_the_cpu_takes_every_tick_where_only_the_uart_falls_behind(channels: int, rate_hz: int,
+                                                                   frames_per_s: int) -> None:
+    """4 ch at 1 kHz and 6 ch at 700 Hz with probes: the CPU now samples every tick (8 conversions
+    and the CRC, ~0.99 ms per 1 ms tick at 4 ch; with the bitwise CRC, 1.10 ms, it took only ~930 of
+    1000 ticks per second), but the frames (28 kB/s, 25 kB/s) exceed the UART (simavr: 22.7 kB/s;
+    the UNO's 25 kB/s too), so whole frames are dropped from the TX ring, seen as seq gaps, and
+    ``frames_per_s`` = 22 727 / frame length arrive."""
+    fw = build(channels=channels, rate_hz=rate_hz)
+    data, trace = run_harness_traced(fw, [1000] * channels, seconds=0.5)
+    frames, dec = decode(data)
+    samples = len(trace) // (2 * channels)
+    assert samples >= rate_hz // 2 - 2, f"{samples} samples in 0.5 s at {rate_hz} Hz: the CPU falls behind"
     assert dec.errors == 0
-    assert np.any(np.diff([f.seq for f in frames]) > 1) and 350 <= len(frames) <= 450
+    assert np.any(np.diff([f.seq for f in frames]) > 1)
+    assert abs(len(frames) - frames_per_s / 2) <= 10
 
 
 @pytest.mark.parametrize(
@@ -142,10 +157,10 @@ def test_overload_drops_whole_frames_and_seq_gaps_show_it(probe: bool, lo: int, 
 
     The firmware must never block or send a torn frame: every frame that arrives is
     valid, time stamps stay tied to seq (t = 500 µs · seq), and the loss shows as gaps.
-    v1: about one tick in two is sampled (6 conversions + CRC ≈ 820 µs) and the UART
-    carries ~950 frames/s of 24 B (simavr counts 11 bits per byte: 22.7 kB/s), so ~470
-    frames arrive in 0.5 s. v2: 12 conversions + CRC ≈ 1580 µs per sample (~630 samples/s)
-    and 36 B frames (~630 frames/s on the UART), so ~315 arrive.
+    v1: 6 conversions + CRC ≈ 750 µs per sample (~1330 samples/s) and the UART carries
+    ~950 frames/s of 24 B (simavr counts 11 bits per byte: 22.7 kB/s), so ~470 frames arrive
+    in 0.5 s. v2: 12 conversions + CRC ≈ 1440 µs per sample (~690 samples/s) and 36 B frames
+    (~630 frames/s on the UART), so ~315 arrive.
     """
     fw = build(channels=6, rate_hz=2000, probe=probe)
     data = run_harness(fw, [100, 200, 300, 400, 500, 600], seconds=0.5)
