@@ -102,8 +102,9 @@ class HealthConfig:
     max_frames_lost: int = 0  #: a sequence gap losing more frames than this flags the link
     link_recover_frames: int = 5  #: consecutive good frames after a link fault before trusting it again
     probe_max_counts: float = 450.0  #: the pull-up probe is conclusive at readings up to this (shift >= ~9 counts)
-    probe_silent_counts: float = 1.0  #: |probe - reading| <= this: the input did not respond to the pull-up
-    probe_frames: int = 3  #: consecutive unresponsive frames flag the unit (a frozen one: the first frame)
+    probe_silent_counts: float = 4.0  #: |probe - reading| <= this: the probe went unanswered (a live input: >= ~10)
+    probe_frames: int = 3  #: unanswered in this many of the last probe_window frames flags the unit ...
+    probe_window: int = 5  #: ... (a median of 5: spikes cannot do it; a frozen unit is flagged on its first frame)
     probe_open_frac: float = 0.25  #: the probe lifts the input this share of the way to full scale: open input
 
 
@@ -361,10 +362,14 @@ def _health_from(file: str, doc: dict[str, Any]) -> HealthConfig:
                                        maximum=100_000),
         probe_max_counts=hr.number("probe_max_counts", hd.probe_max_counts, minimum=0.0),
         probe_silent_counts=hr.number("probe_silent_counts", hd.probe_silent_counts, minimum=0.0),
-        probe_frames=hr.integer("probe_frames", hd.probe_frames, minimum=1, maximum=100_000),
+        probe_frames=hr.integer("probe_frames", hd.probe_frames, minimum=1, maximum=16),
+        probe_window=hr.integer("probe_window", hd.probe_window, minimum=1, maximum=16),
         probe_open_frac=hr.number("probe_open_frac", hd.probe_open_frac, minimum=0.0, strict_min=True),
     )
     hr.check_unknown()
+    if health.probe_frames > health.probe_window:
+        raise ConfigError(f"{file}: health.probe_frames = {health.probe_frames}: expected at most "
+                          f"health.probe_window = {health.probe_window}")
     if health.rail_high_counts <= health.rail_low_counts:
         raise ConfigError(f"{file}: health.rail_high_counts = {health.rail_high_counts}: expected a number > "
                           f"health.rail_low_counts = {health.rail_low_counts}")

@@ -12,22 +12,27 @@ Per unit (``h`` = :class:`~circumsense.config.HealthConfig`):
   the output caps near Vcc - 0.3 V, so full scale is never a healthy reading;
 - **stuck, by the pull-up probe** (frames that carry ``probe_counts``, wire protocol v2): the
   firmware converts each channel a second time with the pin's internal pull-up on, which lifts a
-  live input by the divider of its 1.2 kΩ load against the 20-50 kΩ pull-up, ≥ ~9 counts at
-  readings up to ``h.probe_max_counts``. There, a unit is stuck when
+  live input by the divider of its 1.2 kΩ load against the 20-50 kΩ pull-up, ≥ ~10 counts at
+  readings up to ``h.probe_max_counts`` (450; 24-58 counts at a dark reading). There, a unit is
+  stuck when
 
   * its reading, its probe and its previous reading are bit-identical (or there is no previous
     reading: a unit stuck from power-on), or its reading sits at the low rail with a probe that did
     not lift it: a frozen conversion or a grounded input, flagged on the very first such frame. A
     healthy unit gets there only if a spike of just the right size hits the probe *and* its reading
-    repeats: ~1e-5 per frame with the SPEC's 0.2 % spikes (benchmarks/bench_latency.py counts
-    them), a one-frame UNKNOWN; or
-  * ``|probe - reading| <= h.probe_silent_counts`` for ``h.probe_frames`` frames in a row: an input
-    held by a stiff source (a short to a supply), whose reading may still carry ADC noise;
+    repeats (~6e-6 per frame with the SPEC's 0.2 % spikes; benchmarks/bench_latency.py counts
+    them): a short UNKNOWN; or
+  * the probe went unanswered, ``|probe - reading| <= h.probe_silent_counts`` (4), in
+    ``h.probe_frames`` (3) of the last ``h.probe_window`` (5) frames -- the median of 5 shifts at or
+    below 4 counts: an input held by a stiff source (a short to a supply, a mux reading another
+    node twice) whose conversions still differ by their noise. Flagged on the 3rd such frame and
+    held while the majority lasts; a healthy unit needs 3 spikes in 5 frames to get there;
 
-- **disconnected, by the pull-up probe**: at readings up to ``h.probe_max_counts``, the probe
-  lifts the input by at least ``h.probe_open_frac`` (0.25) of the way to full scale, where a
-  connected load allows at most ~0.06 (the strongest, 20 kΩ pull-up) plus a 50-count spike: nothing
-  holds the pin, so the pull-up takes it to the rail -- an open input, an unplugged ring cable.
+- **disconnected, by the pull-up probe**: the probe lifts the input by at least
+  ``h.probe_open_frac`` (0.25) of the way to full scale at a reading up to ``h.probe_max_counts``
+  (a connected load allows at most ~0.06, with the strongest, 20 kΩ pull-up, plus a 50-count spike),
+  or to full scale itself at any reading below it (a connected output caps near Vcc - 0.3 V, so
+  its probe cannot get there): nothing holds the pin -- an open input, an unplugged ring cable.
   Flagged on the first such frame;
 
 - **stuck, by repetition** (the fallback where there is no probe -- protocol v1, CSV -- or it is
@@ -89,11 +94,15 @@ class LinkStatus(Protocol):
     def connected(self) -> bool: ...
 
 
+#: Set bits of every 16-bit history of the probe check (the vectorised path's popcount).
+_POPCOUNT = np.array([bin(i).count("1") for i in range(1 << 16)], dtype=np.int64)
+
+
 def _all_responded(raw: list[float], probe: list[float], silent: float, frac: float, full: float) -> bool:
     """Every input moved with its pull-up, and none like an open one (a plain loop: the cheapest test)."""
     a, b = frac * full, 1.0 - frac  # p - r < frac (full - r)  <=>  p < frac full + (1 - frac) r
     for r, p in zip(raw, probe, strict=True):
-        if not (silent < abs(p - r) and p < a + b * r):  # NaN fails: the full loop decides
+        if not (silent < abs(p - r) and p < a + b * r and p < full):  # NaN fails: the full loop decides
             return False
     return True
 
@@ -139,12 +148,12 @@ class HealthMonitor:
         self._rail_high = np.zeros(n, dtype=bool)
         # Per unit: consecutive frames without a response to the pull-up probe, and whether this frame's
         # reading = probe = previous reading (or a grounded input); lists at a few units, arrays beyond.
-        self._probe_run: list[int] | np.ndarray = [0] * n
+        self._probe_hist: list[int] | np.ndarray = [0] * n  # bit k: unanswered k frames ago
         self._probe_frozen: list[bool] | np.ndarray = [False] * n
         self._probe_open: list[bool] | np.ndarray = [False] * n  # lifted like an open input
         self._last_probe = np.full(n, np.nan)
         self._probe_bad = np.zeros(n, dtype=bool)
-        self._probe_running = False  # some unit's run of unresponsive frames is > 0
+        self._probe_running = False  # some unit's history holds an unanswered frame
         self._probe_any = False
         # Frame number of each unit's last change; "never" is far in the future, so a unit whose
         # reading has never changed is never called stuck.
@@ -301,22 +310,23 @@ class HealthMonitor:
         h = self.h
         self._last_probe = probe
         top, silent, low, need = h.probe_max_counts, h.probe_silent_counts, h.rail_low_counts, h.probe_frames
-        full, frac = h.rail_high_counts, h.probe_open_frac
+        full, frac, mask = h.rail_high_counts, h.probe_open_frac, (1 << h.probe_window) - 1
         if self.n_units > SMALL:  # vectorised; below, a list loop beats numpy's per-call overhead
             shift = probe - raw
             limit = frac * (full - raw)
             if not (self._probe_running or self._probe_any) and not (
                     float(np.fmin.reduce(np.abs(shift), initial=np.inf)) <= silent
-                    or float(np.fmax.reduce(shift - limit, initial=-np.inf)) >= 0.0):
+                    or float(np.fmax.reduce(shift - limit, initial=-np.inf)) >= 0.0
+                    or float(np.fmax.reduce(probe, initial=-np.inf)) >= full):
                 return  # the common frame: every input responded, none like an open one (NaN: no evidence)
             in_range = raw <= top
             quiet = in_range & (np.abs(shift) <= silent)  # NaN compares False: no evidence
-            runs_a = np.where(quiet, np.asarray(self._probe_run) + 1, 0)
+            hist_a = ((np.asarray(self._probe_hist, dtype=np.int64) << 1) | quiet) & mask
             frozen_a = quiet & (probe == raw) & ((raw == prev) | (raw <= low) | np.isnan(prev))
-            open_a = in_range & (shift >= limit)
-            bad_a = frozen_a | open_a | (runs_a >= need)
-            self._probe_run, self._probe_frozen, self._probe_open = runs_a, frozen_a, open_a
-            self._probe_running = any_true(quiet)
+            open_a = (in_range & (shift >= limit)) | ((probe >= full) & (raw < full))
+            bad_a = frozen_a | open_a | (_POPCOUNT[hist_a] >= need)
+            self._probe_hist, self._probe_frozen, self._probe_open = hist_a, frozen_a, open_a
+            self._probe_running = any_true(hist_a != 0)
             any_bad = any_true(bad_a)
             if any_bad or self._probe_any:
                 self._probe_bad = bad_a
@@ -325,27 +335,26 @@ class HealthMonitor:
         raw_list, probe_list = raw.tolist(), probe.tolist()
         if not (self._probe_running or self._probe_any) and _all_responded(raw_list, probe_list, silent, frac, full):
             return  # the common frame (a NaN reading fails the test and takes the full loop)
-        runs, frozen, opened = self._probe_run, self._probe_frozen, self._probe_open
-        any_bad = False
+        hist, frozen, opened = self._probe_hist, self._probe_frozen, self._probe_open
+        any_bad = running = False
         for u, (r, p, q) in enumerate(zip(raw_list, probe_list, prev.tolist(), strict=True)):
-            opened[u] = r <= top and p - r >= frac * (full - r)
-            if r <= top and abs(p - r) <= silent:  # NaN compares False: no evidence either way
-                runs[u] += 1
-                frozen[u] = p == r and (r == q or r <= low or q != q)  # q NaN: no reading before
-            else:
-                runs[u] = 0
-                frozen[u] = False
-            any_bad |= frozen[u] or opened[u] or runs[u] >= need
+            opened[u] = (r <= top and p - r >= frac * (full - r)) or (p >= full and r < full)
+            quiet = r <= top and abs(p - r) <= silent  # NaN compares False: no evidence either way
+            hist[u] = ((hist[u] << 1) | quiet) & mask
+            frozen[u] = quiet and p == r and (r == q or r <= low or q != q)  # q NaN: no reading before
+            any_bad |= frozen[u] or opened[u] or hist[u].bit_count() >= need
+            running |= hist[u] != 0
         if any_bad:
-            self._probe_bad = np.array([f or o or k >= need for f, o, k in zip(frozen, opened, runs, strict=True)])
+            self._probe_bad = np.array([f or o or k.bit_count() >= need
+                                        for f, o, k in zip(frozen, opened, hist, strict=True)])
         elif self._probe_any:
             self._probe_bad = self._none
         self._probe_any = any_bad
-        self._probe_running = any(k > 0 for k in runs)
+        self._probe_running = running
 
     def _probe_none(self) -> None:
         """A frame without probe readings: no probe evidence, its runs start again."""
-        self._probe_run = [0] * self.n_units
+        self._probe_hist = [0] * self.n_units
         self._probe_frozen = [False] * self.n_units
         self._probe_open = [False] * self.n_units
         self._probe_bad = self._none
@@ -387,10 +396,7 @@ class HealthMonitor:
                 reason = ""
             elif link_reason:
                 reason = link_reason
-            elif rail[u]:
-                n_rail = h.rail_high_samples if self._rail_high[u] else h.rail_samples
-                reason = (f"saturated: {n_rail}+ samples at the ADC rail ({raw[u]:.0f} counts)")
-            elif self._probe_open[u]:
+            elif self._probe_open[u]:  # the probe's verdicts first: they name the fault, a rail only its symptom
                 reason = (f"disconnected: the pull-up lifts the input from {raw[u]:.0f} to "
                           f"{self._last_probe[u]:.0f} counts (an open input: cable unplugged?)")
             elif self._probe_frozen[u] and raw[u] <= h.rail_low_counts:
@@ -399,9 +405,15 @@ class HealthMonitor:
             elif self._probe_frozen[u]:
                 reason = (f"stuck: reading, pull-up probe and last reading all {raw[u]:.0f} counts "
                           "(a frozen conversion)")
+            elif rail[u] and self._rail_high[u]:
+                reason = f"saturated: {h.rail_high_samples}+ samples at full scale ({raw[u]:.0f} counts)"
+            elif rail[u]:
+                reason = (f"no signal: {h.rail_samples}+ samples at the low rail ({raw[u]:.0f} counts): dead unit, "
+                          "broken wire or grounded input")
             elif self._probe_bad[u]:
-                reason = (f"stuck: no response to the pull-up probe for {self._probe_run[u]} frames "
-                          f"({raw[u]:.0f} counts; a live input shifts by >= ~9)")
+                unanswered = int(self._probe_hist[u]).bit_count()
+                reason = (f"stuck: the pull-up probe went unanswered in {unanswered} of the last "
+                          f"{h.probe_window} frames ({raw[u]:.0f} counts; a live input shifts by >= ~10)")
             elif stuck[u]:
                 reason = f"stuck: {frame - self._last_change[u] + 1} identical readings ({raw[u]:.0f} counts)"
             elif band[u]:

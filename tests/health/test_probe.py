@@ -67,18 +67,20 @@ def test_a_unit_stuck_since_power_on_is_never_safe() -> None:
     assert (z[30:, [0, 1, 3]] == Zone.SAFE).all()
 
 
-def test_a_stiff_input_with_adc_noise_is_unknown_after_probe_frames() -> None:
-    """Held by a stiff source, the input ignores its pull-up but still shows ±1 count of ADC noise, so
-    no two frames repeat: flagged after health.probe_frames = 3 unresponsive frames."""
-    raw, probe = _live(60)
-    raw[30:, 1] = 80.0 + np.arange(30) % 2  # 80, 81, 80, ...: never a repeat
-    probe[30:, 1] = raw[30:, 1] + np.tile([1.0, -1.0, 0.0], 10)
+def test_a_stiff_input_with_adc_noise_is_unknown_from_its_third_frame_on() -> None:
+    """Held by a stiff source (a short to a supply, or a mux fault reading a neighbour's node twice), the
+    input ignores its pull-up, but each conversion still carries ~1 count of noise, so probe and reading
+    differ by a few counts and rarely repeat. Unanswered (|probe - reading| <= 4) in 3 of the last 5
+    frames flags it: from the 3rd faulted frame on it is never SAFE, over 200 frames."""
+    raw, probe = _live(240)
+    rng = np.random.default_rng(4)
+    raw[30:, 1] = np.round(80.0 + rng.normal(0, 1.0, 210))
+    probe[30:, 1] = np.round(80.0 + rng.normal(0, 1.0, 210))
     updates = _run(raw, probe)
     need = CONFIG.health.probe_frames
-    assert updates[30 + need - 2].zones[1] == Zone.SAFE
-    assert updates[30 + need - 1].zones[1] == Zone.UNKNOWN
-    assert f"no response to the pull-up probe for {need} frames" in updates[30 + need - 1].reasons[1]
     assert all(u.zones[1] != Zone.SAFE for u in updates[30 + need - 1:])
+    assert any("unanswered in" in u.reasons[1] for u in updates[30 + need - 1:])
+    assert all(u.zones[0] == Zone.SAFE for u in updates[30:])
 
 
 def test_a_grounded_input_is_unknown_at_once_but_a_spike_clipped_to_zero_is_not() -> None:
@@ -86,7 +88,7 @@ def test_a_grounded_input_is_unknown_at_once_but_a_spike_clipped_to_zero_is_not(
     raw[30:, 0] = probe[30:, 0] = 0.0  # shorted to ground: the pull-up cannot lift it
     raw[35, 3] = 0.0  # one negative spike clipped at the rail; its probe still shows the pull-up
     updates = _run(raw, probe)
-    assert updates[30].zones[0] == Zone.UNKNOWN and "no signal" in updates[30].reasons[0]
+    assert all(u.zones[0] == Zone.UNKNOWN and u.reasons[0].startswith("no signal") for u in updates[30:])
     assert all(u.zones[3] == Zone.SAFE for u in updates[30:])
 
 
@@ -152,8 +154,24 @@ def test_an_open_input_is_unknown_at_once_but_a_spike_on_a_strong_pull_up_is_not
     strongest = 1.2 / 21.2
     probe[:, 1] = np.round(raw[:, 1] + strongest * (1023.0 - raw[:, 1]))
     probe[25:60:5, 1] += 50.0  # spikes on the strongest unit's probe
-    raw[30:, 0] = raw[29, 0] + np.arange(30) % 3  # a floating reading
+    raw[30:, 0] = raw[29, 0] + np.arange(30) % 3  # a floating reading, low ...
     probe[30:, 0] = 1023.0
+    raw[30:, 2] = 540.0 + np.arange(30) % 3  # ... or high, charge left by the conversions before
+    probe[30:, 2] = 1023.0  # a connected output caps near 4.7 V: its probe never reaches full scale
     updates = _run(raw, probe)
-    assert updates[30].zones[0] == Zone.UNKNOWN and "disconnected" in updates[30].reasons[0]
+    for unit in (0, 2):
+        assert all(u.zones[unit] == Zone.UNKNOWN and "disconnected" in u.reasons[unit] for u in updates[30:])
     assert all(u.zones[1] == Zone.SAFE for u in updates[20:])
+
+
+def test_a_probe_spike_that_cancels_the_shift_while_the_reading_repeats_is_a_short_unknown() -> None:
+    """The one spike the probe cannot tell from a frozen conversion: it lands the probe exactly on the
+    reading while the reading repeats. The unit is UNKNOWN for that frame and the exit dwell, then SAFE
+    again; never WARNING or INTRUSION (docs/latency.md counts how often this happens)."""
+    raw, probe = _live(60)
+    raw[40, 1] = raw[39, 1]
+    probe[40, 1] = raw[40, 1]  # a negative spike of exactly the shift
+    z = np.array([u.zones[1] for u in _run(raw, probe)])
+    assert z[40] == Zone.UNKNOWN
+    assert (z[30:40] == Zone.SAFE).all() and (z[45:] == Zone.SAFE).all()
+    assert set(z[40:45].tolist()) <= {Zone.UNKNOWN, Zone.SAFE}

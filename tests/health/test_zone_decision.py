@@ -62,7 +62,11 @@ def test_a_single_50_count_spike_never_changes_a_zone(noise: float, sign: float)
 @pytest.mark.parametrize("sign", [1.0, -1.0])
 def test_a_spike_on_the_reading_or_on_its_pull_up_probe_never_changes_a_zone(sign: float) -> None:
     """The same with the firmware's probe (protocol v2): a ±50-count spike on either conversion must not
-    look like a stuck, grounded or open input to the health checks."""
+    look like a stuck, grounded or open input to the health checks. Units 0 and 1 read above
+    health.probe_max_counts (the probe is no evidence there); at units 2 and 3 the probe shifts by ~24
+    counts, so a spike leaves it at -26 or +74 -- far from both the unanswered (<= 4) and the open-input
+    (>= ~170) rules. The one spike that does fool the probe (exactly cancelling the shift while the
+    reading repeats) is tests/health/test_probe.py's."""
     gaps = [0.97, 1.03, 1.97, 2.03]
     base = _series(gaps, 120, 1.07)
     probe = np.round(base + (1023.0 - base) * 1.2 / 36.2 + np.random.default_rng(9).normal(0, 1.07, base.shape))
