@@ -12,6 +12,7 @@ from circumsense.sim.electronics import (
     NoiseProcess,
     UnitGains,
     counts_from_volts,
+    probe_volts,
     volts_from_response,
 )
 from circumsense.sim.optics import ReflectiveResponse
@@ -114,16 +115,31 @@ def test_the_probe_adds_the_pull_up_divider_and_leaves_the_readings_alone() -> N
     assert ((elec.pullup_ohm >= 20e3) & (elec.pullup_ohm <= 50e3)).all()
     r = p.load_ohm / elec.pullup_ohm
     v_lin = elec.gains.peak_v * relative[0] + elec.gains.dark_v
-    expected = p.saturation_v * (np.tanh((v_lin + 5.0 * r) / (1 + r) / p.saturation_v)
-                                 - np.tanh(v_lin / p.saturation_v)) * p.counts_per_v
+    v = p.saturation_v * np.tanh(v_lin / p.saturation_v)
+    expected = (v + (5.0 - v) * r / (1 + r) - v) * p.counts_per_v  # the divider, below the cap
     shift = (probe - counts).mean(axis=0)
-    np.testing.assert_allclose(shift, expected, atol=0.15)
-    assert (expected[relative[0] < 0.6] > 8.0).all()  # conclusive where the readings are low
+    np.testing.assert_allclose(shift, expected, rtol=0.25, atol=0.15)  # the cap compresses the upper units
+    assert (shift[relative[0] < 0.6] > 8.0).all()  # conclusive where the readings are low
     # only the fast noise differs between the two conversions: var(probe - reading) ~ 2 x white + rounding
     assert 1.8 < float((probe - counts).var(axis=0).mean()) < 2.6
     one = Electronics(p, 4, 100.0, np.random.default_rng(7), probe_rng=np.random.default_rng(8))
     c1, p1 = one.sample_with_probe(relative[0])
     assert c1.tolist() == plain[0].tolist() and p1.shape == (4,)
+
+
+def test_the_probe_solves_the_node_and_never_reads_below_the_reading() -> None:
+    """V_probe = V_sat tanh((V_lin + r (5 V - V_probe)) / V_sat): the pull-up only adds current, so from dark
+    to far beyond the cap the probe is at or above the reading, and the node equation holds."""
+    p = ElectronicsParams()
+    v_lin = np.linspace(0.0, 12.0, 241)[:, None]
+    pullup = np.array([20e3, 35e3, 50e3])
+    v_probe = probe_volts(v_lin, pullup, p)
+    v = p.saturation_v * np.tanh(v_lin / p.saturation_v)
+    assert (v_probe >= v).all()
+    r = p.load_ohm / pullup
+    residual = v_probe - p.saturation_v * np.tanh((v_lin + r * (5.0 - v_probe)) / p.saturation_v)
+    assert np.abs(residual).max() < 1e-5
+    np.testing.assert_allclose(v_probe[0], 5.0 * r / (1 + r), rtol=2e-3)  # dark: the divider (tanh: -0.1 %)
 
 
 def test_without_a_probe_stream_there_is_no_probe() -> None:

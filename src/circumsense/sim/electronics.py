@@ -12,18 +12,17 @@ spikes of random sign. Layout: time series are ``(n_samples, n_units)``.
 
 The firmware's liveness probe (wire protocol v2) converts each channel a second
 time with the ATmega328P's internal pull-up of the pin enabled. The output node is
-the phototransistor (a current source) into the load resistor ``R_L`` to ground, so
-the pull-up ``R_pu`` (datasheet 20-50 kΩ, drawn per unit) adds a divider before the
-same soft cap::
+the phototransistor (a current source) into the load resistor ``R_L`` to ground; the
+pull-up ``R_pu`` (datasheet 20-50 kΩ, drawn per unit) adds the current
+``(V_ref - V_probe) / R_pu`` to the photocurrent, under the same soft cap::
 
-    V_probe = V_sat tanh( (V_lin + V_ref r) / (1 + r) / V_sat ),   r = R_L / R_pu
+    V_probe = V_sat tanh( (V_lin + r (V_ref - V_probe)) / V_sat ),   r = R_L / R_pu
 
-i.e. a shift of ``(V_ref - V) r / (1 + r)``, 8-34 counts below ~3.3 V. The probe
-conversion shares the slow drift of the reading (it is taken ~100 µs later) and has
-its own white noise and spikes.
-
-All randomness comes from the ``numpy.random.Generator`` passed in: the same
-seed gives the same units and the same noise stream.
+(solved by fixed-point iteration). Below the cap that is the divider
+``V + (V_ref - V) r / (1 + r)``: 24-58 counts at a dark reading, ≥ 9.8 counts at 450
+counts (50 kΩ); near the cap the shift shrinks towards zero but never turns negative.
+The probe conversion shares the slow drift of the reading (it is taken ~100 µs later)
+and has its own white noise and spikes.
 """
 
 from __future__ import annotations
@@ -222,9 +221,18 @@ def volts_from_response(relative: FloatArray, gains: UnitGains, params: Electron
 
 
 def probe_volts(v_lin: FloatArray, pullup_ohm: FloatArray, params: ElectronicsParams) -> FloatArray:
-    """Noise-free output with the pin's pull-up on, V, from the uncapped output ``v_lin`` (module docstring)."""
+    """Noise-free output with the pin's pull-up on, V, from the uncapped output ``v_lin`` (module docstring).
+
+    The pull-up's current depends on the node voltage it produces, so the node is solved by
+    iteration; each step contracts the error by ``r tanh' <= r`` (< 0.06), so four steps leave
+    well under a millivolt.
+    """
     r = params.load_ohm / pullup_ohm
-    return params.saturation_v * np.tanh((v_lin + params.v_ref_v * r) / (1.0 + r) / params.saturation_v)
+    v_sat = params.saturation_v
+    v = v_sat * np.tanh(v_lin / v_sat)  # the reading: the start, and a lower bound
+    for _ in range(4):
+        v = v_sat * np.tanh((v_lin + r * (params.v_ref_v - v)) / v_sat)
+    return v
 
 
 def counts_from_volts(volts: FloatArray, noise_counts: FloatArray, params: ElectronicsParams) -> FloatArray:

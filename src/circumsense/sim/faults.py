@@ -10,9 +10,10 @@ A :class:`FaultInjector` wraps a stream of ``(RawFrame, Truth)`` pairs (e.g.
                    delivered before the fault began: a frozen conversion, a stale ADC result
 ``saturation``     the unit reads full scale (``magnitude`` counts, 1023 by default), probe too
 ``disconnected``   the unit's input is open (ring cable unplugged): nothing holds the pin, so a
-                   reading returns whatever charge the ADC's sample-and-hold kept -- here the last
-                   reading before the fault, wandering by a random walk of 2 counts per frame --
-                   and the pull-up probe lifts the pin to full scale
+                   reading returns the charge the ADC's sample-and-hold and the pin kept --
+                   assumed halfway between the conversion before it (the previous channel's
+                   probe) and full scale (the pin's own last probe), ±2 counts -- and the
+                   pull-up probe lifts the pin to full scale
 ``ambient_flash``  every unit of the frame gains ``magnitude`` counts at once (a lamp), probe
                    conversions too, clipped
 ``link_stall``     no frame is delivered at all (a stalled USB link)
@@ -134,10 +135,10 @@ class FaultInjector:
         elif fault.kind == "saturation":
             value = self._magnitude(fault)
         elif fault.kind == "disconnected":
-            last = self._last_readings if self._last_readings is not None else r
-            held = self._stuck_value.setdefault(i, last[ch].copy())
-            held += self.rng.normal(0.0, 2.0, held.shape)
-            r[ch] = np.clip(np.rint(held), 0.0, self.full_scale)
+            before = p if p is not None else r  # the firmware converts reading, probe, next reading, ...
+            previous = before[[(c - 1) % before.shape[0] for c in ch]]
+            r[ch] = np.clip(np.rint(0.5 * (previous + self.full_scale) + self.rng.normal(0.0, 2.0, len(ch))),
+                            0.0, self.full_scale)
             if p is not None:
                 p[ch] = self.full_scale
             return replace(frame, readings_counts=r, probe_counts=p)
