@@ -8,11 +8,11 @@ import logging
 import numpy as np
 import pytest
 
-from circumsense.calibration import LogisticParams, fit_calibration, reading_from_gap
+from circumsense.calibration import Calibration, LogisticParams, fit_calibration, reading_from_gap
 from circumsense.config import load_config
 from circumsense.health import HealthMonitor
 from circumsense.kinematics import Robot
-from circumsense.messages import RawFrame, Zone
+from circumsense.messages import MapUpdate, RawFrame, Zone
 from circumsense.pipeline import Pipeline
 
 CONFIG = load_config()
@@ -22,7 +22,7 @@ Q = Robot(CONFIG.segments).straight_cable_lengths()
 WEAKEST_DIVIDER = 1.2 / 51.2
 
 
-def _calibration():  # type: ignore[no-untyped-def]
+def _calibration() -> Calibration:
     d = np.linspace(0.6, 5.0, 60)
     v = np.stack([reading_from_gap(d, PARAMS)] * 4, axis=1) + np.random.default_rng(0).normal(0, 0.3, (60, 4))
     return fit_calibration(d, v, CONFIG.unit_names(), model="logistic4")
@@ -37,7 +37,7 @@ def _live(n: int, gap_mm: float = 3.0, seed: int = 0) -> tuple[np.ndarray, np.nd
     return raw, probe
 
 
-def _run(raw: np.ndarray, probe: np.ndarray | None) -> list:  # type: ignore[type-arg]
+def _run(raw: np.ndarray, probe: np.ndarray | None) -> list[MapUpdate]:
     pipe = Pipeline(CONFIG, _calibration())
     return [pipe.step(RawFrame(t_s=k / 100, seq=k, readings_counts=raw[k], cable_lengths_mm=Q,
                                probe_counts=None if probe is None else probe[k]))
