@@ -74,6 +74,7 @@ import numpy as np
 from circumsense.calibration import Calibration
 from circumsense.config import Config
 from circumsense.filtering.ring import SMALL, any_true, finite_max, finite_min
+from circumsense.mapping.decision import signed_reading_thresholds
 from circumsense.messages import FloatArray
 
 log = logging.getLogger("circumsense.health")
@@ -135,6 +136,16 @@ class HealthMonitor:
         band_hi = np.where(self._sign > 0, peak_limit, -dark_limit)
         band_lo = np.where(self._sign > 0, dark_limit, -peak_limit)
         self._band_mid, self._band_half = 0.5 * (band_hi + band_lo), 0.5 * (band_hi - band_lo)
+        # The probe vouches for readings up to probe_max_counts only: say so for a unit that can read
+        # SAFE above that (a high-gain unit, or an inverted circuit whose safe readings are the high ones).
+        sign, warn_thr = signed_reading_thresholds(calibration, config.zones.warning_mm)
+        self.probe_blind_units = [u for u in range(n) if sign[u] < 0 or warn_thr[u] > h.probe_max_counts]
+        for u in self.probe_blind_units:
+            log.warning("unit %d can read safe above health.probe_max_counts = %.0f counts (%s at the %.1f mm "
+                        "warning distance): there the pull-up probe cannot vouch for it, and a stuck unit needs "
+                        "%d identical readings", u, h.probe_max_counts,
+                        "falling readings" if sign[u] < 0 else f"{warn_thr[u]:.0f} counts",
+                        config.zones.warning_mm, h.stuck_samples)
         # Bounds of the band screen in check(): inside [max band_lo, min band_hi], shrunk by a margin far
         # above the rounding of |fast - mid| > half, no unit can be out of its band.
         screen_margin = 1e-9 * (1.0 + float(np.max(np.abs(np.concatenate([band_lo, band_hi])))))

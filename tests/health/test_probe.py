@@ -175,3 +175,17 @@ def test_a_probe_spike_that_cancels_the_shift_while_the_reading_repeats_is_a_sho
     assert z[40] == Zone.UNKNOWN
     assert (z[30:40] == Zone.SAFE).all() and (z[45:] == Zone.SAFE).all()
     assert set(z[40:45].tolist()) <= {Zone.UNKNOWN, Zone.SAFE}
+
+
+def test_a_unit_that_can_read_safe_above_the_probes_range_is_named_at_start(caplog: pytest.LogCaptureFixture) -> None:
+    """A high-gain unit reads more than health.probe_max_counts at the warning distance: its safe readings
+    are beyond what the probe vouches for, and the monitor says so once, naming the unit."""
+    d = np.linspace(0.6, 5.0, 60)
+    strong = LogisticParams(v_max=2600.0, k_per_mm=-2.2, d0_mm=1.6, epsilon=40.0)  # reads ~850 at 2 mm
+    v = np.stack([reading_from_gap(d, PARAMS)] * 3 + [np.minimum(reading_from_gap(d, strong), 1000.0)], axis=1)
+    v = v + np.random.default_rng(0).normal(0, 0.3, v.shape)
+    with caplog.at_level(logging.WARNING, logger="circumsense.health"):
+        mon = HealthMonitor(CONFIG, fit_calibration(d, v, CONFIG.unit_names(), model="logistic4"))
+    assert mon.probe_blind_units == [3]
+    assert any("unit 3 can read safe above health.probe_max_counts" in m for m in caplog.messages)
+    assert HealthMonitor(CONFIG, _calibration()).probe_blind_units == []
