@@ -51,3 +51,54 @@ def wait_for(pred, timeout_s: float = 5.0) -> bool:
 def readings_for(seq: int, n: int = 4) -> np.ndarray:
     """Deterministic 10-bit readings for frame ``seq``."""
     return (np.arange(n) * 101 + seq * 7) % 1024
+
+
+class FakeSerialLink:
+    """A stand-in for :class:`~circumsense.io.serial_source.SerialSource` with a scripted link.
+
+    Read number ``r`` (0-based, counting every ``read`` call) returns ``None`` for the first
+    ``idle_reads`` of every ``idle_reads + 1`` reads (the session's timeout with nothing on the
+    line) and the next of ``frames`` on the last, so the session hands the pipeline
+    ``idle_reads + 1`` link reports per frame. :meth:`health` after read ``r`` reports
+    ``crc_errors`` = the value of the latest key ``<= r`` in ``crc_errors_from`` (0 before any)
+    and ``connected = r not in disconnected``, as a ``LinkHealth``.
+    """
+
+    def __init__(self, frames, idle_reads: int = 1, crc_errors_from: dict[int, int] | None = None,
+                 disconnected=()) -> None:
+        self.frames = list(frames)
+        self.idle_reads = idle_reads
+        self.crc_errors_from = dict(crc_errors_from or {})
+        self.disconnected = set(disconnected)
+        self.reads = 0
+        self.delivered = 0
+
+    @property
+    def exhausted(self) -> bool:
+        return self.delivered >= len(self.frames)
+
+    def read(self, timeout_s: float | None = None):
+        r = self.reads
+        self.reads += 1
+        if r % (self.idle_reads + 1) != self.idle_reads or self.exhausted:
+            return None
+        self.delivered += 1
+        return self.frames[self.delivered - 1]
+
+    def __iter__(self):
+        while not self.exhausted:
+            frame = self.read()
+            if frame is not None:
+                yield frame
+
+    def health(self):
+        from circumsense.io.serial_source import LinkHealth
+
+        r = self.reads - 1
+        crc = max(((k, v) for k, v in self.crc_errors_from.items() if k <= r), default=(0, 0))[1]
+        return LinkHealth(frames_per_s=100.0, crc_errors=crc, seq_gaps=0, frames_lost=0, resync_bytes=0,
+                          connected=r not in self.disconnected, last_frame_age_s=0.0, mode="binary",
+                          frames_ok=self.delivered)
+
+    def close(self) -> None:
+        pass

@@ -52,6 +52,8 @@ def test_replay_of_a_sim_recording_is_bit_identical(sim_recording) -> None:
     assert not result.truncated
     # the simulator fills the pull-up probe, so sim:// sends protocol v2 and every frame carries it
     assert result.probe_frames == 300
+    # the session's link reports are recorded: at least the first (a clean link changes no further)
+    assert result.link_channel and result.link_reports >= 1
 
 
 def test_recorded_probes_are_the_ones_the_port_sent(sim_recording) -> None:

@@ -44,7 +44,7 @@ def _record(path, n: int, probe: bool = False) -> None:
 
 
 def test_mcap_reader_sees_every_channel_and_count(tmp_path) -> None:
-    """mcap's own SeekingReader: summary lists all eight topics with JSON Schema, counts match."""
+    """mcap's own SeekingReader: summary lists all nine topics with JSON Schema, counts match."""
     path = tmp_path / "r.mcap"
     _record(path, 25)
     with open(path, "rb") as f:

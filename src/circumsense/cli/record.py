@@ -17,8 +17,9 @@ def add_parser(sub: Any) -> None:
     p: argparse.ArgumentParser = sub.add_parser(
         "record", help="record a live session (raw frames, map updates, truth on sim://) to MCAP",
         description="Run the pipeline on a serial port (or sim://) for --seconds and record every raw "
-                    "frame, map update, range and zone, with the config and calibration, to an MCAP "
-                    "file that `circumsense replay` re-runs alone (docs/recording.md).")
+                    "frame, map update, range and zone, the link reports (CRC errors, connection), with "
+                    "the config and calibration, to an MCAP file that `circumsense replay` re-runs alone "
+                    "(docs/recording.md).")
     add_live_options(p)
     p.add_argument("--seconds", type=float, required=True, help="how long to record")
     p.add_argument("--out", type=Path, required=True, metavar="FILE.mcap", help="output file")

@@ -29,6 +29,10 @@ def _replay(args: argparse.Namespace) -> int:
           + (" (bit-identical)" if result.mismatches == 0 and result.compared == result.frames else "")
           + (f"; the recording ends early (truncated), {result.frames} frames read" if result.truncated
              else ""), flush=True)
+    if not result.link_channel and result.mismatches:
+        print("circumsense: this recording has no /circumsense/link channel (made before it existed): the CRC "
+              "errors and disconnections the live session saw are not replayed, so map updates after them "
+              "differ", flush=True)
     if args.summary is not None:
         from circumsense.io.recording import to_jsonable
 
@@ -42,7 +46,8 @@ def add_parser(sub: Any) -> None:
     p: argparse.ArgumentParser = sub.add_parser(
         "replay", help="re-run the pipeline on a recording; check map updates are bit-identical",
         description="Re-run the pipeline on the recorded raw frames with the recorded config and "
-                    "calibration, compare every map update with the recorded one (exit status 1 on any "
+                    "calibration (handing the pipeline the recorded link reports before the frames they "
+                    "preceded), compare every map update with the recorded one (exit status 1 on any "
                     "mismatch), and optionally write summary.json against the recorded ground truth.")
     p.add_argument("file", type=Path, metavar="FILE.mcap")
     p.add_argument("--fast", action="store_true", help="as fast as possible (default: recorded pace)")

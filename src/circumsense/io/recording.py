@@ -11,6 +11,8 @@ is in :data:`SCHEMAS` and documented in docs/recording.md)::
     /circumsense/zones         zone per unit
     /circumsense/map_updates   every MapUpdate
     /circumsense/truth         the simulator's truth, when there is one
+    /circumsense/link          the link reports handed to the pipeline (CRC errors, connection),
+                               each with the index of the frame it preceded; when they change
 
 Conventions. Message ``log_time`` is the frame's ``t_s`` in ns (clamped at 0);
 ``publish_time`` is host-monotonic ns at writing. Floats are written with
@@ -50,7 +52,7 @@ log = logging.getLogger(__name__)
 
 FORMAT_VERSION = 1
 PREFIX = "/circumsense/"
-TOPICS = ("config", "calibration", "raw_frames", "actuation", "ranges", "zones", "map_updates", "truth")
+TOPICS = ("config", "calibration", "raw_frames", "actuation", "ranges", "zones", "map_updates", "truth", "link")
 
 _NUM = {"type": ["number", "null", "string"], "description": "float; null = NaN, \"inf\"/\"-inf\""}
 _ARR = {"type": "array", "items": _NUM}
@@ -113,6 +115,20 @@ SCHEMAS: dict[str, dict[str, Any]] = {
         "description": "The simulator's ground truth at a frame (fields as circumsense.sim's Truth)",
         "properties": {"seq": {"type": ["integer", "null"]}, "truth": {}},
         "required": ["seq", "truth"],
+    },
+    "link": {
+        "title": "circumsense.LinkReport", "type": "object",
+        "description": "A link report handed to Pipeline.set_link_health before raw frame number frame_index "
+                       "(0-based, in /circumsense/raw_frames order). Written when crc_errors or connected "
+                       "changes, and before each frame while disconnected: the reports left out leave the "
+                       "pipeline's state as it was (docs/recording.md)",
+        "properties": {"t_s": _NUM, "frame_index": {"type": "integer", "minimum": 0},
+                       "crc_errors": {"type": "integer"}, "connected": {"type": "boolean"},
+                       "health": {"type": ["object", "null"],
+                                  "description": "every field of the source's report (LinkHealth for a "
+                                                 "serial port), for reading; replay uses crc_errors and "
+                                                 "connected"}},
+        "required": ["t_s", "frame_index", "crc_errors", "connected"],
     },
 }
 
@@ -278,6 +294,41 @@ def _ns(t_s: float) -> int:
     return int(t_s * 1e9) if math.isfinite(t_s) and t_s > 0 else 0
 
 
+@dataclasses.dataclass(frozen=True)
+class LinkReport:
+    """A recorded link report (``/circumsense/link``): what the pipeline was told about the link.
+
+    It has the two fields :class:`~circumsense.health.HealthMonitor` reads (``crc_errors``,
+    ``connected``), so it can be handed to ``Pipeline.set_link_health`` as it is.
+
+    Attributes
+    ----------
+    t_s : float
+        Host-monotonic time it was handed to the pipeline, s.
+    frame_index : int
+        Index (0-based, in recording order) of the raw frame it preceded: it was handed to the
+        pipeline after frame ``frame_index - 1`` was stepped and before frame ``frame_index``.
+    crc_errors : int
+        The link's running count of frames that failed their CRC.
+    connected : bool
+        Whether the port was open.
+    health : dict
+        Every field of the source's report as recorded (``LinkHealth``: ``seq_gaps``, ``mode``, ...).
+    """
+
+    t_s: float
+    frame_index: int
+    crc_errors: int
+    connected: bool
+    health: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+
+def link_report_from_dict(d: dict[str, Any]) -> LinkReport:
+    health = d.get("health")
+    return LinkReport(t_s=_dec_float(d["t_s"]), frame_index=int(d["frame_index"]), crc_errors=int(d["crc_errors"]),
+                      connected=bool(d["connected"]), health=health if isinstance(health, dict) else {})
+
+
 class Recorder:
     """Write a session to an MCAP file, incrementally (see the module docstring).
 
@@ -316,6 +367,7 @@ class Recorder:
         self.flush_interval_s = flush_interval_s
         self._last_flush = time.monotonic()
         self._last_q: np.ndarray | None = None
+        self._last_link: tuple[int, bool, int] | None = None  # crc_errors, connected, frame_index
         self._seq: dict[str, int] = dict.fromkeys(TOPICS, 0)
         self._closed = False
         self.counts: dict[str, int] = dict.fromkeys(TOPICS, 0)
@@ -345,6 +397,33 @@ class Recorder:
             self._last_q = np.array(q, copy=True)
             self._write("actuation", frame.t_s, {"t_s": _enc_float(frame.t_s),
                                                  "cable_lengths_mm": to_jsonable(q)})
+
+    def write_link_health(self, health: Any, t_s: float | None = None) -> bool:
+        """Record the link report just handed to the pipeline, before the next frame; True if written.
+
+        Only ``crc_errors`` and ``connected`` reach the pipeline's state
+        (:meth:`~circumsense.health.HealthMonitor.set_link_health`), and a report equal to the last
+        one written leaves that state as it was, except a disconnected one after a frame (the frame
+        consumed the "disconnected" flag, and the report raises it again). So a report is written
+        when either field changes, and while disconnected once after each frame; a report without
+        those fields (not a serial link's) is not written. ``t_s`` defaults to the host's monotonic
+        clock now, the clock of a live frame's ``t_s``.
+        """
+        if health is None:
+            return False
+        crc, connected = getattr(health, "crc_errors", None), getattr(health, "connected", None)
+        if crc is None or connected is None:
+            return False
+        key = (int(crc), bool(connected), self.counts["raw_frames"])
+        last = self._last_link
+        if last is not None and key[:2] == last[:2] and (key[1] or key[2] == last[2]):
+            return False
+        self._last_link = key
+        t = time.monotonic() if t_s is None else t_s
+        detail = to_jsonable(health) if dataclasses.is_dataclass(health) else None
+        self._write("link", t, {"t_s": _enc_float(t), "frame_index": key[2], "crc_errors": key[0],
+                                "connected": key[1], "health": detail})
+        return True
 
     def write_update(self, update: MapUpdate, ranges: Ranges | None = None) -> None:
         """Record a map update, its zones, and (if given) the ranges it came from."""
@@ -398,6 +477,9 @@ class RecordingReader:
         Rebuilt with ``Calibration.from_dict`` when available.
     truncated : bool
         Set after a full pass if the file ended before its footer.
+    topics : set of str
+        The channels' topics seen so far (all of them once the config is read: the recorder
+        registers every channel first), e.g. to tell a recording made before ``/circumsense/link``.
     """
 
     def __init__(self, path: str | Path) -> None:
@@ -405,6 +487,7 @@ class RecordingReader:
         if not self.path.is_file():
             raise RecordingError(f"{self.path}: no such recording")
         self.truncated = False
+        self.topics: set[str] = set()
         cfg = next(self.messages("config"), None)
         if cfg is None:
             raise RecordingError(f"{self.path}: /circumsense/config: no configuration message; "
@@ -434,6 +517,7 @@ class RecordingReader:
                 for record in StreamReader(f, skip_magic=False).records:
                     if isinstance(record, Channel):
                         channels[record.id] = record.topic
+                        self.topics.add(record.topic)
                     elif isinstance(record, Message):
                         name = channels.get(record.channel_id)
                         if name is not None and (topic is None or name == topic):
@@ -470,6 +554,11 @@ class RecordingReader:
         for d in self.messages("truth"):
             yield d.get("seq"), d.get("truth")
 
+    def link_reports(self) -> Iterator[LinkReport]:
+        """Every recorded link report, in order (none in a recording made before the channel existed)."""
+        for d in self.messages("link"):
+            yield link_report_from_dict(d)
+
 
 @dataclasses.dataclass(frozen=True)
 class ReplayHealth:
@@ -483,7 +572,8 @@ class ReplayHealth:
 
 
 class ReplaySource:
-    """A :class:`~circumsense.io.source.Source` yielding a recording's raw frames.
+    """A :class:`~circumsense.io.source.Source` yielding a recording's raw frames, and with each the
+    link reports recorded before it (:meth:`link_reports`).
 
     Parameters
     ----------
@@ -502,6 +592,10 @@ class ReplaySource:
         self.calibration = self.reader.calibration
         self.pace = pace
         self._it = self.reader.frames()
+        self._links = self.reader.link_reports()
+        self._next_link: LinkReport | None = None
+        self._links_done = False
+        self._link_reports: list[LinkReport] = []
         self._n = 0
         self._done = False
         self._t0_host: float | None = None
@@ -515,7 +609,9 @@ class ReplaySource:
         frame = next(self._it, None)
         if frame is None:
             self._done = True
+            self._link_reports = []
             return None
+        self._link_reports = self._links_up_to(self._n)
         if self.pace == "recorded":
             now = time.monotonic()
             if self._t0_host is None:
@@ -526,6 +622,28 @@ class ReplaySource:
         self._n += 1
         self._last_host = time.monotonic()
         return frame
+
+    def _links_up_to(self, frame_index: int) -> list[LinkReport]:
+        out: list[LinkReport] = []
+        while not self._links_done:
+            if self._next_link is None:
+                self._next_link = next(self._links, None)
+                if self._next_link is None:
+                    self._links_done = True
+                    break
+            if self._next_link.frame_index > frame_index:
+                break
+            out.append(self._next_link)
+            self._next_link = None
+        return out
+
+    def link_reports(self) -> list[LinkReport]:
+        """The recorded link reports that preceded the frame :meth:`read` returned last, in order.
+
+        Hand each to ``Pipeline.set_link_health`` before stepping that frame, as the live session
+        did; empty for most frames, and always for a recording made before ``/circumsense/link``.
+        """
+        return list(self._link_reports)
 
     def __iter__(self) -> Iterator[RawFrame]:
         while True:

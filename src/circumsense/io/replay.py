@@ -2,9 +2,13 @@
 
 The pipeline is rebuilt from the recording's own config and calibration; each
 raw frame (with its pull-up probe readings, when it has them: the health check
-uses them) is stepped and the update compared with the recorded update of the
+uses them) is stepped, after the link reports the live session handed to the
+pipeline before it (``/circumsense/link``: CRC errors and a closed port turn
+every unit UNKNOWN), and the update compared with the recorded update of the
 same index by :func:`~circumsense.io.recording.updates_equal` (bit-identical,
-NaN equal to NaN, ``compute_s`` ignored). With recorded truth (a ``sim://``
+NaN equal to NaN, ``compute_s`` ignored). A recording made before the link
+channel existed replays without link reports, as it always did: map updates
+after a CRC error the live session saw then differ. With recorded truth (a ``sim://``
 session) the run is also scored by :class:`circumsense.evaluation.Evaluator`
 against the true gap at each frame.
 """
@@ -19,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from circumsense.errors import RecordingError
-from circumsense.io.recording import ReplaySource, updates_equal
+from circumsense.io.recording import PREFIX, ReplaySource, updates_equal
 from circumsense.messages import MapUpdate, RawFrame
 
 
@@ -34,6 +38,8 @@ class ReplayResult:
     truncated: bool = False
     truths: int = 0
     probe_frames: int = 0  #: frames that carried pull-up probe readings (wire protocol v2)
+    link_reports: int = 0  #: recorded link reports handed to the pipeline
+    link_channel: bool = True  #: the recording has /circumsense/link (False: made before it existed)
     summary: dict[str, Any] = field(default_factory=dict)
 
 
@@ -78,8 +84,11 @@ def replay_recording(path: str | Path, pace: str = "fast", evaluate: bool = Fals
         from circumsense.evaluation import Evaluator
 
         evaluator = Evaluator(source.config)
-    result = ReplayResult(truths=len(truths))
+    result = ReplayResult(truths=len(truths), link_channel=PREFIX + "link" in reader.topics)
     for frame in source:
+        for report in source.link_reports():  # as the live session did before this frame
+            pipeline.set_link_health(report)
+            result.link_reports += 1
         update = pipeline.step(frame)
         if on_step is not None:
             on_step(frame, update)
@@ -99,5 +108,6 @@ def replay_recording(path: str | Path, pace: str = "fast", evaluate: bool = Fals
         result.summary = evaluator.summary() if evaluator.frames else {"frames": 0}
         result.summary["replay"] = {"file": str(path), "frames": result.frames, "compared": result.compared,
                                     "mismatches": result.mismatches, "truth_frames": len(truths),
+                                    "link_reports": result.link_reports, "link_channel": result.link_channel,
                                     "truncated": result.truncated}
     return result

@@ -3,7 +3,10 @@
 The loop reads frames with a short timeout so that a silent link still
 refreshes the status (the map ages units to UNKNOWN via ``Pipeline.poll``);
 polled updates are shown but never recorded, so a recording holds exactly one
-map update per raw frame and replays bit-identically.
+map update per raw frame and replays bit-identically. The link's health is handed
+to the pipeline every loop (CRC errors and a closed port are seen only there); the
+recorder keeps the reports that change the pipeline's state, each with the index
+of the frame it preceded, and replay hands them back at the same points.
 """
 
 from __future__ import annotations
@@ -97,6 +100,8 @@ def run_session(source: Source, pipeline: Any, *, seconds: float | None = None,
             health = source.health()
             if set_link is not None:  # CRC errors and a closed port are only seen through the link's health
                 set_link(health)
+                if recorder is not None:
+                    recorder.write_link_health(health)
             if frame is None:
                 if getattr(source, "exhausted", False):  # a replay that has ended
                     break
