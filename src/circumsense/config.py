@@ -101,7 +101,7 @@ class HealthConfig:
     jump_hold_s: float = 1.0  #: longest a jump keeps its units unknown unless readings return to the old level
     max_frames_lost: int = 0  #: a sequence gap losing more frames than this flags the link
     link_recover_frames: int = 5  #: consecutive good frames after a link fault before trusting it again
-    probe_max_counts: float = 450.0  #: the pull-up probe is conclusive at readings up to this (shift >= ~9 counts)
+    probe_max_counts: float = 450.0  #: the pull-up probe is conclusive at readings up to this (shift >= ~10 counts)
     probe_silent_counts: float = 4.0  #: |probe - reading| <= this: the probe went unanswered (a live input: >= ~10)
     probe_frames: int = 3  #: unanswered in this many of the last probe_window frames flags the unit ...
     probe_window: int = 5  #: ... (a median of 5: spikes cannot do it; a frozen unit is flagged on its first frame)

@@ -127,7 +127,7 @@ def test_frames_without_a_probe_fall_back_to_counting_identical_readings() -> No
 @pytest.mark.parametrize("gap_mm", [0.8, 1.8, 2.5, 4.0, 6.0])
 def test_a_live_unit_is_never_flagged_even_with_the_weakest_pull_up(gap_mm: float) -> None:
     """Spike-free noise (~1 count), readings from near the probe's limit to dark, the datasheet's weakest
-    pull-up: no unit may be flagged in 20 000 frames. (Spikes make the frozen rule fire ~4 times per
+    pull-up: no unit may be flagged in 20 000 frames. (Spikes make the frozen rule fire ~2 times per
     unit-hour: benchmarks/bench_latency.py measures it.)"""
     mon = HealthMonitor(CONFIG, _calibration())
     raw, probe = _live(20_000, gap_mm=gap_mm, seed=int(gap_mm * 10))
