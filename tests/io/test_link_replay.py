@@ -198,3 +198,24 @@ def test_replay_cli_says_why_an_old_recording_mismatches(crc_session, tmp_path) 
     r = subprocess.run([sys.executable, "-m", "circumsense", "replay", str(old), "--fast"],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 1 and "no /circumsense/link channel" in r.stdout
+
+
+def test_a_live_session_loop_runs_on_a_replay_and_sees_the_recorded_link(crc_session) -> None:
+    """``run_session`` on a ReplaySource: its health carries the recorded link (crc_errors, connected),
+    so the loop's ``set_link_health`` works and the CRC rises turn the units UNKNOWN again."""
+    path, _ = crc_session
+    source = ReplaySource(path)
+    pipeline = Pipeline(source.config, source.calibration)
+    updates = []
+    step = pipeline.step
+
+    def stepped(frame):
+        update = step(frame)
+        updates.append(update)
+        return update
+
+    pipeline.step = stepped  # type: ignore[method-assign]
+    stats = run_session(source, pipeline, seconds=60.0, status=None)
+    assert stats.frames == N_FRAMES
+    assert any(u.reasons and "CRC errors" in u.reasons[0] for u in updates)
+    assert any(u.reasons and u.reasons[0] == "link: port disconnected" for u in updates)

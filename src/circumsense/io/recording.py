@@ -562,13 +562,19 @@ class RecordingReader:
 
 @dataclasses.dataclass(frozen=True)
 class ReplayHealth:
-    """Health of a replay: how far it got."""
+    """Health of a replay: how far it got, and the recorded link's state at the last frame read.
+
+    ``crc_errors`` and ``connected`` are the fields ``Pipeline.set_link_health`` reads, so
+    :func:`~circumsense.io.session.run_session` can run on a replay (bit-identical replay of the
+    link's effect is :func:`~circumsense.io.replay.replay_recording`'s job: it hands every report).
+    """
 
     frames_ok: int
     connected: bool
     last_frame_age_s: float
     mode: str = "replay"
     truncated: bool = False
+    crc_errors: int = 0
 
 
 class ReplaySource:
@@ -596,6 +602,7 @@ class ReplaySource:
         self._next_link: LinkReport | None = None
         self._links_done = False
         self._link_reports: list[LinkReport] = []
+        self._link_crc, self._link_connected = 0, True  # the recorded link at the last frame read
         self._n = 0
         self._done = False
         self._t0_host: float | None = None
@@ -612,6 +619,9 @@ class ReplaySource:
             self._link_reports = []
             return None
         self._link_reports = self._links_up_to(self._n)
+        if self._link_reports:
+            self._link_crc = self._link_reports[-1].crc_errors
+            self._link_connected = self._link_reports[-1].connected
         if self.pace == "recorded":
             now = time.monotonic()
             if self._t0_host is None:
@@ -658,9 +668,9 @@ class ReplaySource:
         return self._done
 
     def health(self) -> ReplayHealth:
-        return ReplayHealth(frames_ok=self._n, connected=not self._done,
+        return ReplayHealth(frames_ok=self._n, connected=self._link_connected and not self._done,
                             last_frame_age_s=time.monotonic() - self._last_host,
-                            truncated=self.reader.truncated)
+                            truncated=self.reader.truncated, crc_errors=self._link_crc)
 
     def close(self) -> None:
         self._done = True
