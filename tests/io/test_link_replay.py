@@ -49,19 +49,25 @@ def sim_frames():
     return frames
 
 
-def _record(path, frames, **script) -> list:
-    """Run a session on a FakeSerialLink into a recording; return the live map updates."""
-    cfg = load_config()
-    pipeline = Pipeline(cfg, calibrate_sim(cfg, 3))
-    live = []
+def _collecting(pipeline: Pipeline) -> list:
+    """Make ``pipeline.step`` also append each map update to the returned list."""
+    updates = []
     step = pipeline.step
 
     def stepped(frame):
         update = step(frame)
-        live.append(update)
+        updates.append(update)
         return update
 
     pipeline.step = stepped  # type: ignore[method-assign]
+    return updates
+
+
+def _record(path, frames, **script) -> list:
+    """Run a session on a FakeSerialLink into a recording; return the live map updates."""
+    cfg = load_config()
+    pipeline = Pipeline(cfg, calibrate_sim(cfg, 3))
+    live = _collecting(pipeline)
     with Recorder(path, cfg, pipeline.calibration) as rec:
         stats = run_session(FakeSerialLink(frames, **script), pipeline, recorder=rec, status=None, seconds=60)
     assert stats.frames == len(frames)
@@ -206,15 +212,7 @@ def test_a_live_session_loop_runs_on_a_replay_and_sees_the_recorded_link(crc_ses
     path, _ = crc_session
     source = ReplaySource(path)
     pipeline = Pipeline(source.config, source.calibration)
-    updates = []
-    step = pipeline.step
-
-    def stepped(frame):
-        update = step(frame)
-        updates.append(update)
-        return update
-
-    pipeline.step = stepped  # type: ignore[method-assign]
+    updates = _collecting(pipeline)
     stats = run_session(source, pipeline, seconds=60.0, status=None)
     assert stats.frames == N_FRAMES
     assert any(u.reasons and "CRC errors" in u.reasons[0] for u in updates)
