@@ -168,7 +168,8 @@ class HealthMonitor:
         self._probe_any = False
         # Frame number of each unit's last change; "never" is far in the future, so a unit whose
         # reading has never changed is never called stuck.
-        self._last_change = np.full(n, 2**62, dtype=np.int64)
+        self._last_change: list[int] | np.ndarray = (
+            [2**62] * n if n <= SMALL else np.full(n, 2**62, dtype=np.int64))
         self._frame = 0
         self._rail_any = self._jump_any = self._any_bad = False
         self._none = np.zeros(n, dtype=bool)
@@ -258,20 +259,32 @@ class HealthMonitor:
         self._frame += 1
         frame = self._frame
         prev = self._prev_raw
+        small = self.n_units <= SMALL
         # Each check first asks "anything at all?" with one reduction: at a few units numpy's
         # per-call overhead, not the arithmetic, is the cost, and the answer is almost always no.
-        step = raw_counts - prev
-        abs_step = np.abs(step)  # NaN where either sample is missing
-        np.copyto(self._last_change, frame, where=abs_step > _ZERO)  # NaN compares False
-        stuck_any = frame - min(self._last_change.tolist()) >= h.stuck_samples - 1
+        last_change = self._last_change
+        if small:  # a plain loop: cheaper than the four numpy calls below at a few units
+            raw_list = raw_counts.tolist()
+            max_step = 0.0
+            for u, (r, q) in enumerate(zip(raw_list, prev.tolist(), strict=True)):
+                d = abs(r - q)
+                if d > 0.0:  # NaN (either sample missing) compares False
+                    last_change[u] = frame
+                    max_step = max(max_step, d)
+            stuck_any = frame - min(last_change) >= h.stuck_samples - 1
+        else:
+            abs_step = np.abs(raw_counts - prev)  # NaN where either sample is missing
+            assert isinstance(last_change, np.ndarray)  # an array beyond SMALL units (__init__)
+            np.copyto(last_change, frame, where=abs_step > _ZERO)  # NaN compares False
+            stuck_any = frame - int(np.min(last_change)) >= h.stuck_samples - 1
+            max_step = float(np.fmax.reduce(abs_step, initial=0.0))
         if probe_counts is not None:
             self._probe(raw_counts, probe_counts, prev)
         elif self._probe_any:
             self._probe_none()
         if all_finite is None:
-            all_finite = math.isfinite(sum(raw_counts.tolist()))  # NaN and inf propagate through the sum
-        if all_finite and self.n_units <= SMALL:
-            raw_list = raw_counts.tolist()
+            all_finite = math.isfinite(sum(raw_list) if small else float(np.sum(raw_counts)))  # NaN, inf propagate
+        if all_finite and small:
             lo, hi = min(raw_list), max(raw_list)
         else:
             lo, hi = finite_min(raw_counts), finite_max(raw_counts)
@@ -294,8 +307,8 @@ class HealthMonitor:
             band_any = any_true(band)
         else:
             band_any = False
-        if self._jump_any or finite_max(abs_step) >= h.jump_counts:
-            self._jumps(t_s, step, fast_counts)
+        if self._jump_any or max_step >= h.jump_counts:
+            self._jumps(t_s, raw_counts - prev, fast_counts)
         if all_finite:
             np.copyto(prev, raw_counts)
         else:
@@ -307,7 +320,7 @@ class HealthMonitor:
         if band is None:
             band = self._none
         rail = (self._rail_run >= h.rail_samples) | (self._rail_high & (self._rail_run >= h.rail_high_samples))
-        stuck = ((frame - self._last_change) >= h.stuck_samples - 1) | self._probe_bad
+        stuck = ((frame - np.asarray(last_change)) >= h.stuck_samples - 1) | self._probe_bad
         bad = rail | stuck | band | self._jump_active
         if link_reason:
             bad = np.ones(self.n_units, dtype=bool)
