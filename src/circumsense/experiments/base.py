@@ -80,6 +80,14 @@ def pyplot() -> Any:
     return plt
 
 
+def save_figure(fig: Any, path: Path) -> Path:
+    """Lay out, write (110 dpi) and close an experiment's figure; return its path."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    pyplot().close(fig)
+    return path
+
+
 def fmt(x: Any, digits: int = 3) -> str:
     """A number for a markdown table: ``digits`` significant figures, "—" for None/NaN."""
     if x is None:

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from circumsense.experiments.base import ExperimentContext, SectionResult, md_table, pyplot
+from circumsense.experiments.base import ExperimentContext, SectionResult, md_table, pyplot, save_figure
 from circumsense.sim.electronics import ElectronicsParams
 from circumsense.sim.optics import RadiometricResponse
 from circumsense.sim.stage import StabilityResult, stability_test
@@ -63,10 +63,7 @@ def run(ctx: ExperimentContext) -> SectionResult:
     ax.set_ylabel("variance of 200 samples, counts²")
     ax.set_title("E1 stability, session 1 (spikes off)")
     ax.legend(fontsize=7, ncol=2)
-    fig.tight_layout()
-    path = ctx.out_dir / "e1_stability.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    path = save_figure(fig, ctx.out_dir / "e1_stability.png")
     e = results["E1"]
     md = ("## E1 — stability (20 fixed positions × 200 samples)\n\n"
           + md_table(["", "ours (spikes off)", "paper", "ours with spikes (0.2 %)"], [

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from circumsense.calibration import Calibration, fit_calibration, reading_from_gap
-from circumsense.experiments.base import ExperimentContext, SectionResult, md_table, pyplot
+from circumsense.experiments.base import ExperimentContext, SectionResult, md_table, pyplot, save_figure
 from circumsense.kinematics import Robot
 from circumsense.sim.motion import Motion, StraightTrajectory
 from circumsense.sim.source import SimSource
@@ -69,10 +69,7 @@ def run(ctx: ExperimentContext) -> SectionResult:
     ax.set_ylabel("reading (mean of 10 samples), counts")
     ax.set_title("E2 calibration: 60 points per unit, 4-parameter logistic")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    path = ctx.out_dir / "e2_calibration.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    path = save_figure(fig, ctx.out_dir / "e2_calibration.png")
     ctx.progress("e2", 1.0)
     e = results["E2"]
     rows = [[u.name, u.r2, PAPER["r2_mean"] if i == 0 else "", f"{u.band.gap_near_mm:.2f}-{u.band.gap_far_mm:.2f}",

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from circumsense.experiments.base import ExperimentContext, SectionResult, md_table, pyplot
+from circumsense.experiments.base import ExperimentContext, SectionResult, md_table, pyplot, save_figure
 from circumsense.experiments.e4 import scenario_run
 from circumsense.filtering import signal_quality_index
 
@@ -65,10 +65,7 @@ def run(ctx: ExperimentContext) -> SectionResult:
     axes[1].plot(t[span], sr.raw_counts[span, unit] - sr.filtered_counts[span, unit], lw=0.5, color="C3")
     axes[1].set_ylabel("raw - filtered")
     axes[1].set_xlabel("t, s")
-    fig.tight_layout()
-    path = ctx.out_dir / "e3_preprocessing.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    path = save_figure(fig, ctx.out_dir / "e3_preprocessing.png")
     rows = [[n, float(sqi_raw[i]), float(sqi_filt[i])] for i, n in enumerate(names)]
     rows.append(["**mean**", mean_raw, mean_filt])
     md = ("## E3 — preprocessing (raw vs filtered, SQI)\n\n"

@@ -22,7 +22,7 @@ from circumsense.calibration import Calibration
 from circumsense.config import Config
 from circumsense.demo import MocapAligner, calibrate_on_stage
 from circumsense.evaluation import Evaluator
-from circumsense.experiments.base import ExperimentContext, SectionResult, md_table, pyplot
+from circumsense.experiments.base import ExperimentContext, SectionResult, md_table, pyplot, save_figure
 from circumsense.messages import FloatArray, MapUpdate, RawFrame
 from circumsense.pipeline import Pipeline
 from circumsense.sim.scenario import ApproachSchedule, demo_scenario
@@ -133,10 +133,7 @@ def run(ctx: ExperimentContext) -> SectionResult:
     ax.set_ylabel("density, 1/mm")
     ax.set_title(f"E4 error distribution per unit ({int(n.sum())} in-range samples)")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    path = ctx.out_dir / "e4_errors.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    path = save_figure(fig, ctx.out_dir / "e4_errors.png")
     rows = [[name, per[name], bias[name], pct[name]["p5"], pct[name]["p95"], int(n[i])]
             for i, name in enumerate(ev.unit_names)]
     rows.append(["**all**", overall, results["E4"]["bias_mm"], "", "", int(n.sum())])

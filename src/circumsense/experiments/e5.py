@@ -18,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from circumsense.demo import write_figures
-from circumsense.experiments.base import ExperimentContext, SectionResult, md_table, pyplot
+from circumsense.experiments.base import ExperimentContext, SectionResult, md_table, pyplot, save_figure
 from circumsense.experiments.e4 import scenario_run
 
 PAPER = {"latency_ms": {"mean": 185.0, "std": 22.0}, "pipeline_ms_max": 200.0}
@@ -60,10 +60,7 @@ def run(ctx: ExperimentContext) -> SectionResult:
     ax.set_ylabel("events")
     ax.set_title(f"E5 intrusion latency ({len(intr)} events)")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    path = ctx.out_dir / "e5_latency.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    path = save_figure(fig, ctx.out_dir / "e5_latency.png")
     figures.append(path)
     lat = results["E5"]["latency_ms"]
     comp = summary["frame_compute_ms"]

@@ -23,7 +23,7 @@ import numpy as np
 from circumsense.calibration import Calibration
 from circumsense.config import Config
 from circumsense.demo import calibrate_on_stage
-from circumsense.experiments.base import ExperimentContext, SectionResult, md_table, pyplot
+from circumsense.experiments.base import ExperimentContext, SectionResult, md_table, pyplot, save_figure
 from circumsense.kinematics import Robot
 from circumsense.messages import RangeStatus
 from circumsense.pipeline import Pipeline
@@ -148,10 +148,7 @@ def run(ctx: ExperimentContext) -> SectionResult:
         ax.legend(fontsize=6)
     axes[0].set_ylabel("bias (estimated - true), mm")
     fig.suptitle("Robustness: calibrated at normal incidence on the default target")
-    fig.tight_layout()
-    path = ctx.out_dir / "robustness.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    path = save_figure(fig, ctx.out_dir / "robustness.png")
     md = ("## Robustness — the error a user would see away from the calibration conditions\n\n"
           + md_table(["what changed", "condition", "RMSE, mm", "bias, mm", "in range"],
                      [[r["group"], r["label"], r["rmse_mm"], r["bias_mm"], f"{100 * r['in_range']:.0f} %"]
