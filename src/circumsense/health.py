@@ -264,9 +264,9 @@ class HealthMonitor:
         # per-call overhead, not the arithmetic, is the cost, and the answer is almost always no.
         last_change = self._last_change
         if small:  # a plain loop: cheaper than the four numpy calls below at a few units
-            raw_list = raw_counts.tolist()
+            raw_list, prev_list = raw_counts.tolist(), prev.tolist()
             max_step = 0.0
-            for u, (r, q) in enumerate(zip(raw_list, prev.tolist(), strict=True)):
+            for u, (r, q) in enumerate(zip(raw_list, prev_list, strict=True)):
                 d = abs(r - q)
                 if d > 0.0:  # NaN (either sample missing) compares False
                     last_change[u] = frame
@@ -279,7 +279,7 @@ class HealthMonitor:
             stuck_any = frame - int(np.min(last_change)) >= h.stuck_samples - 1
             max_step = float(np.fmax.reduce(abs_step, initial=0.0))
         if probe_counts is not None:
-            self._probe(raw_counts, probe_counts, prev)
+            self._probe(raw_counts, probe_counts, prev, (raw_list, prev_list) if small else None)
         elif self._probe_any:
             self._probe_none()
         if all_finite is None:
@@ -329,8 +329,12 @@ class HealthMonitor:
         self.unhealthy = bad
         return bad
 
-    def _probe(self, raw: FloatArray, probe: FloatArray, prev: FloatArray) -> None:
-        """The pull-up probe checks (module docstring) on one frame; before ``prev`` takes this frame."""
+    def _probe(self, raw: FloatArray, probe: FloatArray, prev: FloatArray,
+               lists: tuple[list[float], list[float]] | None = None) -> None:
+        """The pull-up probe checks (module docstring) on one frame; before ``prev`` takes this frame.
+
+        ``lists``: ``raw`` and ``prev`` as lists, when the caller has them already (a few units).
+        """
         h = self.h
         self._last_probe = probe
         top, silent, low, need = h.probe_max_counts, h.probe_silent_counts, h.rail_low_counts, h.probe_frames
@@ -356,12 +360,13 @@ class HealthMonitor:
                 self._probe_bad = bad_a
             self._probe_any = any_bad
             return
-        raw_list, probe_list = raw.tolist(), probe.tolist()
+        raw_list, prev_list = lists if lists is not None else (raw.tolist(), prev.tolist())
+        probe_list = probe.tolist()
         if not (self._probe_running or self._probe_any) and _all_responded(raw_list, probe_list, silent, frac, full):
             return  # the common frame (a NaN reading fails the test and takes the full loop)
         hist, frozen, opened = self._probe_hist, self._probe_frozen, self._probe_open
         any_bad = running = False
-        for u, (r, p, q) in enumerate(zip(raw_list, probe_list, prev.tolist(), strict=True)):
+        for u, (r, p, q) in enumerate(zip(raw_list, probe_list, prev_list, strict=True)):
             opened[u] = (r <= top and p - r >= frac * (full - r)) or (p >= full and r < full)
             quiet = r <= top and abs(p - r) <= silent  # NaN compares False: no evidence either way
             hist[u] = ((hist[u] << 1) | quiet) & mask
