@@ -10,11 +10,12 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 
 import numpy as np
 import pytest
 
-from circumsense.apps.calibrate_record import average_frames, record_points
+from circumsense.apps.calibrate_record import _lines, average_frames, record_points
 from circumsense.calibration import read_points_csv
 from circumsense.errors import CalibrationError
 from circumsense.messages import RawFrame
@@ -266,3 +267,34 @@ def test_cli_on_sim_with_piped_stdin_writes_a_points_file_fit_can_read(tmp_path)
     assert readings.shape == (5, 4)
     assert names == ("ring0/u0", "ring0/u1", "ring0/u2", "ring0/u3")
     assert np.all((readings >= 0) & (readings <= 1023))
+
+
+def test_a_ctrl_c_landing_on_another_thread_interrupts_the_prompt_promptly() -> None:
+    """The signal handled by a worker thread still interrupts a stdin prompt that has no input."""
+
+    r, w = os.pipe()
+    with os.fdopen(r, "r") as stdin, os.fdopen(w, "w") as feed:
+        def worker() -> None:
+            time.sleep(0.3)
+            signal.raise_signal(signal.SIGINT)  # runs the C-level handler on this thread
+            time.sleep(3.0)
+            feed.write("1.0\n")  # unblocks a read that ignored the signal, so the test cannot hang
+            feed.flush()
+
+        t = threading.Thread(target=worker, daemon=True)
+        t0 = time.monotonic()
+        t.start()
+        with pytest.raises(KeyboardInterrupt):
+            next(_lines(stdin))
+        elapsed_s = time.monotonic() - t0
+        t.join()
+    assert elapsed_s < 2.0, f"the prompt noticed the Ctrl-C after {elapsed_s:.1f} s"
+
+
+def test_lines_from_a_pipe_split_and_keep_an_unterminated_last_line() -> None:
+
+    r, w = os.pipe()
+    os.write(w, "0.5\n1.0\r\n1.5".encode())
+    os.close(w)
+    with os.fdopen(r, "r") as stdin:
+        assert list(_lines(stdin)) == ["0.5", "1.0", "1.5"]

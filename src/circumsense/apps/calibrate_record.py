@@ -28,6 +28,8 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
+import select
 import sys
 import time
 import warnings
@@ -104,9 +106,34 @@ def _discard_pending(source: Source) -> None:
         pass
 
 
-def _lines(stream: TextIO) -> Iterator[str]:
-    for line in stream:
-        yield line.rstrip("\n")
+def _lines(stream: TextIO, poll_s: float = 0.2) -> Iterator[str]:
+    """The stream's lines without the newline, never blocked in one read for more than ``poll_s``.
+
+    A Ctrl-C can land on another thread (the serial reader, numpy's workers); Python then runs its
+    handler only when the main thread next executes, which a read blocked on a silent stdin never
+    does. So a real file descriptor is polled with ``select`` and read with ``os.read``; a stream
+    without one (a ``StringIO`` in tests) is iterated.
+    """
+    try:
+        fd = stream.fileno()
+    except (AttributeError, OSError, ValueError):
+        for line in stream:
+            yield line.rstrip("\r\n")
+        return
+    pending = b""
+    while True:
+        ready, _, _ = select.select([fd], [], [], poll_s)
+        if not ready:
+            continue
+        chunk = os.read(fd, 4096)
+        if not chunk:
+            if pending:
+                yield pending.decode("utf-8", errors="replace").rstrip("\r")
+            return
+        pending += chunk
+        *complete, pending = pending.split(b"\n")
+        for raw in complete:
+            yield raw.decode("utf-8", errors="replace").rstrip("\r")
 
 
 def _unit_values(frame: Any, ch: np.ndarray) -> np.ndarray:
