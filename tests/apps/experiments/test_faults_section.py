@@ -12,8 +12,11 @@ distance: a fault that makes the unit read farther shows as a false safe); the h
   start-up fingerprint check);
 - what cannot be seen in one frame is bounded instead: a film on the window reads as tissue
   (warning or intrusion, at most one frame safe with nothing in view), an emitter losing efficiency
-  dims like darker tissue (never safe inside the warning distance), a sagging LED current is
-  rescaled (no gap error beyond the hysteresis), an ambient flash is cancelled by lit - dark;
+  dims like darker tissue (its clearance, the gap interval's near end, never passes the true gap;
+  only the point estimate errs far), a sagging LED current is rescaled (no gap error beyond the
+  hysteresis), an ambient flash is cancelled by lit - dark;
+- beyond the defaults (``faults_beyond``): a film absorbing more, or a deeper drift, breaks the
+  interval, and the sweep shows where -- monotone in the film's transmission;
 - the reason names the fault;
 - recovery in the empty scene: every unit as in the fault-free run again, no sooner than the exit
   dwell less one frame (the first good frame counts) and no later than the windows the recovery
@@ -28,7 +31,16 @@ from typing import Any
 import pytest
 
 from circumsense.apps.experiments.base import ExperimentContext
-from circumsense.apps.experiments.faults import KINDS, POLL_S, SCENES, SWAP_SCENES, run, run_fault
+from circumsense.apps.experiments.faults import (
+    BEYOND_FAULTS,
+    BEYOND_SCENES,
+    KINDS,
+    POLL_S,
+    SCENES,
+    SWAP_SCENES,
+    run,
+    run_fault,
+)
 from circumsense.config import load_config
 
 CONFIG = load_config()
@@ -55,9 +67,14 @@ LINK_KINDS = ("link_stall", "corruption")
 
 
 @pytest.fixture(scope="module")
-def section(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict[str, dict[str, Any]], str]:
+def full_section(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     res = run(ExperimentContext(config=CONFIG, out_dir=tmp_path_factory.mktemp("faults"), quick=True, seed=0))
-    return res.results["faults"], res.report_md
+    return {**res.results, "md": res.report_md}
+
+
+@pytest.fixture(scope="module")
+def section(full_section: dict[str, Any]) -> tuple[dict[str, dict[str, Any]], str]:
+    return full_section["faults"], full_section["md"]
 
 
 def test_every_fault_kind_is_run_in_every_scene(section) -> None:
@@ -72,6 +89,7 @@ def test_every_fault_kind_is_run_in_every_scene(section) -> None:
 def test_no_false_safe_and_never_safe_on_corrupt_data_past_the_deadline(section, kind: str) -> None:
     r = section[0][kind]
     assert r["false_safe_frames"] == 0
+    assert r["clearance_far_frames"] == 0  # the interval holds the true gap wherever a unit is not unknown
     assert r["safe_reported_during_fault"] is False
     # A fouled window is read as tissue appearing: the fast path's median shows it after its lag.
     bound = {"link_stall": STALE_MS, "fouled_window": FAST_LAG_FRAMES * FRAME_MS}.get(kind, FRAME_MS)
@@ -94,10 +112,11 @@ def test_time_to_unknown_is_within_the_rules_bound(section, kind: str) -> None:
         zones = r["zones_on_corrupt_frames"]
         assert t is None and zones["unknown"] == 0 and zones["safe"] <= FAST_LAG_FRAMES
         assert zones["warning"] + zones["intrusion"] >= r["corrupt_frames"] - FAST_LAG_FRAMES
-    else:  # gain_drift: only with tissue in view, and never reported safe there
+    else:  # gain_drift: dims like darker tissue, which the interval admits: only the point estimate errs
         assert kind == "gain_drift"
-        assert r["scenes"]["empty"]["corrupt_frames"] == 0
-        assert r["scenes"]["tissue"]["corrupt_frames"] > 0 and r["zones_on_corrupt_frames"]["safe"] == 0
+        assert r["corrupt_frames"] == 0 and t is None
+        assert r["scenes"]["empty"]["point_gap_far_frames"] == 0
+        assert r["scenes"]["tissue"]["point_gap_far_frames"] > 0
 
 
 @pytest.mark.parametrize("kind", sorted(REASON))
@@ -138,3 +157,37 @@ def test_report_has_one_row_per_fault_and_scene_with_its_figures(section) -> Non
             assert cells[2] == str(s["corrupt_frames"]) and cells[5] == str(s["false_safe_frames"])
             if s["corrupt_frames"] and s["time_to_unknown_ms"] is not None:
                 assert cells[3] == f"{s['time_to_unknown_ms']:.0f}"
+
+
+def test_beyond_the_defaults_every_fault_runs_in_every_scene(full_section: dict[str, Any]) -> None:
+    rows = full_section["faults_beyond"]
+    assert len(rows) == len(BEYOND_FAULTS) * len(BEYOND_SCENES)
+    assert {(r["scene"], r["gap_mm"], r["albedo"]) for r in rows} == {(k, *v) for k, v in BEYOND_SCENES.items()}
+    for r in rows:
+        d = r["zones_during_fault"]
+        assert sum(d.values()) == 100  # 1 s of frames at 100 Hz
+        assert r["false_safe_frames"] >= d["safe"]  # tissue inside the warning distance the whole fault
+
+
+def test_beyond_the_defaults_a_film_breaks_the_interval_monotonically_in_its_transmission(
+        full_section: dict[str, Any]) -> None:
+    """Less light through the film never gives fewer false-safe frames; the mildest film of the sweep
+    (half the light) keeps every scene's interval; the densest breaks it somewhere (else the sweep
+    would not show where the margin ends)."""
+    rows = [r for r in full_section["faults_beyond"] if r["kind"] == "fouled_window"]
+    for scene in BEYOND_SCENES:
+        mine = sorted((r for r in rows if r["scene"] == scene), key=lambda r: -r["params"]["transmission"])
+        fs = [r["false_safe_frames"] for r in mine]
+        assert fs == sorted(fs), (scene, fs)
+        assert mine[0]["false_safe_frames"] == 0 and mine[0]["clearance_far_frames"] == 0
+    assert max(r["false_safe_frames"] for r in rows) > 0
+
+
+def test_beyond_the_defaults_the_report_shows_every_row(full_section: dict[str, Any]) -> None:
+    md = full_section["md"]
+    assert "### Beyond what the ring can observe" in md
+    for r in full_section["faults_beyond"]:
+        row = next(line for line in md.splitlines()
+                   if line.startswith(f"| {r['fault']} | {r['gap_mm']:g} | {r['albedo']:g} |"))
+        cells = [c.strip().strip("*") for c in row.strip("|").split("|")]
+        assert cells[4] == str(r["false_safe_frames"]) and cells[5] == str(r["clearance_far_frames"])

@@ -23,9 +23,10 @@ Each faulty run is compared frame by frame with the same run without the fault (
 unit's data is *corrupt* on a frame while its fault lasts (a dead input is blind even where its 0
 happens to agree with an empty scene) -- except for the faults whose harm shows in the data
 (:data:`DATA_KINDS`): an ambient flash and an intermittent connector are corrupt where the reading
-differs from the fault-free one by more than :data:`CORRUPT_COUNTS`, a drift where the gap errs
-toward far by more than ``zones.hysteresis_mm`` (after any rescale by the host); a swapped
-calibration is corrupt on every frame. Reported per fault and scene:
+differs from the fault-free one by more than :data:`CORRUPT_COUNTS`; a drift where the clearance
+the map reports (the near end of the gap interval, ``gap_min_mm``: what the zones and a controller
+use) lies beyond the true gap by more than ``zones.hysteresis_mm`` (after any rescale by the
+host); a swapped calibration is corrupt on every frame. Reported per fault and scene:
 
 - ``corrupt_frames``: affected unit-frames with corrupt data (0: the fault did not change what
   the host sees -- an ambient flash that lit - dark cancels, a drift with nothing in view); for a
@@ -39,12 +40,23 @@ calibration is corrupt on every frame. Reported per fault and scene:
   on corrupt data;
 - ``false_safe_frames``: unit-frames whose true gap was within the warning distance and that were
   reported ``SAFE`` (every unit, the whole run; the target is 0);
+- ``clearance_far_frames``: affected unit-frames, not ``UNKNOWN``, whose clearance lies beyond the
+  true gap by more than the hysteresis (the interval no longer holds the gap; the target is 0);
+  ``point_gap_far_frames``: those whose point estimate ``gap_mm`` errs toward far of the fault-free
+  run's by more than the hysteresis (context: the point estimate holds only on calibration-like
+  tissue with the unit as calibrated);
 - ``recovered_ms``: after the fault clears, the first report with every unit as in the fault-free
   run (None: not within the run -- a swapped calibration does not clear);
 - ``reason``: why the affected unit was first reported ``UNKNOWN``.
 
 The host polls the pipeline every 5 ms between frames, as a session loop with a read timeout
 does. The top-level figures of a fault are the worst of its two scenes.
+
+``faults_beyond`` (:func:`run_beyond`): the optical faults this ring cannot observe (a film on the
+face, an emitter losing efficiency at its normal current), swept past their defaults, with the
+tissue held at 1.5 and 1.9 mm -- calibration tissue and the darkest of ``[tissue]`` -- to show where the
+interval stops holding the gap: a weakened optical path reads like darker tissue, so the darkness
+the interval admits is the only margin.
 """
 
 from __future__ import annotations
@@ -68,9 +80,9 @@ from circumsense.session import Step
 from circumsense.sim.faults import FAULT_KINDS, UNIT_FAULT_KINDS, Fault, FaultySource
 from circumsense.sim.motion import Motion, StraightTrajectory
 from circumsense.sim.scenes import SceneSpec, build_scene
-from circumsense.sim.sensor_faults import SensorFault, swapped_calibration
+from circumsense.sim.sensor_faults import SENSOR_FAULT_PARAMS, SensorFault, swapped_calibration
 from circumsense.sim.source import SimSource
-from circumsense.sim.world import World
+from circumsense.sim.world import TISSUE_ALBEDO, World
 
 T_FAULT_S, T_CLEAR_S, T_END_S = 1.0, 2.0, 3.0
 POLL_S = 0.005
@@ -89,6 +101,8 @@ GAP_ONLY_KINDS = ("gain_drift", "gain_drift_current", "swapped_calibration")
 #: the host rescales): corrupt where the data differs from the fault-free run's. Every other fault makes
 #: the unit blind or wrong for as long as it lasts, even where its reading happens to agree.
 DATA_KINDS = ("ambient_flash", "intermittent", *GAP_ONLY_KINDS)
+#: The darkest tissue of the default ``[tissue]`` range (albedo; the calibration target is 0.35).
+DARK_ALBEDO = 0.2
 SENSOR_KINDS = ("dead_led", "fouled_window", "gain_drift", "gain_drift_current", "stuck_mid", "intermittent")
 HOST_KINDS = ("swapped_calibration",)
 #: Every fault this section runs, in report order.
@@ -121,6 +135,7 @@ class _Record:
     wants_truth = True
     readings: dict[int, np.ndarray] = field(default_factory=dict)
     gaps: dict[int, np.ndarray] = field(default_factory=dict)
+    clearances: dict[int, np.ndarray] = field(default_factory=dict)
     steps: list[tuple[float, int | None, MapUpdate, np.ndarray | None]] = field(default_factory=list)
 
     def on_step(self, step: Step) -> None:
@@ -131,6 +146,7 @@ class _Record:
         if step.frame is not None:
             self.readings[step.frame.seq] = np.asarray(step.frame.readings_counts, dtype=np.float64)
             self.gaps[step.frame.seq] = np.asarray(step.update.gap_mm, dtype=np.float64)
+            self.clearances[step.frame.seq] = np.asarray(step.update.gap_min_mm, dtype=np.float64)
         self.steps.append((step.t_s, seq, step.update, truth))
 
     def close(self) -> None:
@@ -138,17 +154,18 @@ class _Record:
 
 
 def _run(config: Config, kind: str | None, scene: str, seed: int, calibration: Calibration | None = None,
-         leds: bool | None = None) -> tuple[_Record, Calibration]:
-    """One session of ``scene`` with fault ``kind`` (None: fault-free); the calibration it used."""
+         leds: bool | None = None, sensor_fault: SensorFault | None = None) -> tuple[_Record, Calibration]:
+    """One session of ``scene`` with fault ``kind`` (None: fault-free; ``sensor_fault`` overrides the
+    optical fault's parameters); the calibration it used."""
     motion: Motion
     if scene.startswith("tissue"):
-        spec = TISSUE_SCENE if scene == "tissue" else replace(TISSUE_SCENE, unit=1)
+        spec = replace(TISSUE_SCENE, unit=1) if scene == "tissue_u1" else _beyond_scene(scene)
         built = build_scene(config, spec, seed)
         world, motion = built.world, built.motion
     else:
         world = World()
         motion = Motion(Robot(config.segments), StraightTrajectory(tuple(s.length_mm for s in config.segments)))
-    faults = [_sensor_fault(kind)] if kind in SENSOR_KINDS else []
+    faults = [sensor_fault] if sensor_fault is not None else [_sensor_fault(kind)] if kind in SENSOR_KINDS else []
     sim = SimSource(config, world, motion, seed, mocap=None, sensor_faults=faults, leds=leds)
     if calibration is None:
         calibration = sim.stage_calibration(seed=seed)[1]
@@ -175,11 +192,17 @@ def _score(config: Config, kind: str, clean: _Record, faulty: _Record) -> dict[s
     false_safe = 0
     recovered: float | None = None
     corrupt_now = np.zeros(config.n_units, dtype=bool)
+    clearance_far = point_far = 0
     zone_counts = dict.fromkeys(("safe", "warning", "unknown", "intrusion"), 0)
     clean_zone_by_seq = {seq: u.zones for _, seq, u, _ in clean.steps if seq is not None}
     link = kind in ("link_stall", "corruption")
     for t, seq, update, truth in faulty.steps:
         z = update.zones
+        far_of_truth = np.zeros(config.n_units, dtype=bool)
+        if seq is not None and truth is not None and seq in faulty.clearances:
+            with np.errstate(invalid="ignore"):  # NaN (unknown, or no estimate): not far
+                far_of_truth = affected & (faulty.clearances[seq] - truth > hyst) & (z != Zone.UNKNOWN)
+            clearance_far += int(far_of_truth.sum())
         if kind == "swapped_calibration":  # a swapped curve is wrong on every frame
             corrupt_now = affected.copy()
         elif kind not in DATA_KINDS:  # blind or wrong while the fault lasts, whatever the unit reads
@@ -194,7 +217,11 @@ def _score(config: Config, kind: str, clean: _Record, faulty: _Record) -> dict[s
                 # toward far: a larger gap, or none where the clean run had one (NaN: no estimate at all)
                 with np.errstate(invalid="ignore"):
                     far = np.isfinite(ref_g) & ~np.isnan(g) & (np.minimum(g, 1e9) - ref_g > hyst)
-                corrupt_now = affected & (far if kind in GAP_ONLY_KINDS else off | far)
+                point_far += int((affected & far).sum())
+                if kind in GAP_ONLY_KINDS:  # once wrong, a drifted gain stays wrong until the fault clears
+                    corrupt_now = far_of_truth | (corrupt_now & (t < T_CLEAR_S))
+                else:
+                    corrupt_now = affected & (off | far)
         if seq is not None or link:  # a link fault leaves only the polls: they stand for the lost frames
             corrupt_frames += int(corrupt_now.sum())
             for zz in z[corrupt_now].tolist():
@@ -231,6 +258,8 @@ def _score(config: Config, kind: str, clean: _Record, faulty: _Record) -> dict[s
         "safe_reported_during_fault": safe_during,
         "safe_before_unknown_ms": ms(safe_on_corrupt_s),
         "false_safe_frames": false_safe,
+        "clearance_far_frames": clearance_far,
+        "point_gap_far_frames": point_far,
         "recovered_ms": ms(None if recovered is None else recovered - T_CLEAR_S),
         "reason": reason,
     }
@@ -253,6 +282,53 @@ def run_fault(config: Config, kind: str, seed: int, scene: str = "empty", leds: 
     return _score(config, kind, clean, faulty)
 
 
+#: The sweep of ``faults_beyond``: films that absorb (no backscatter to hide them) and drifts past the
+#: default 30 %, each from 1.0 s to 2.0 s on unit 0.
+BEYOND_FAULTS = (
+    *(SensorFault("fouled_window", 0, T_FAULT_S, T_CLEAR_S, transmission=x, backscatter=0.0)
+      for x in (0.5, 0.3, 0.2, 0.1)),
+    *(SensorFault("gain_drift", 0, T_FAULT_S, T_CLEAR_S, change=c, over_s=0.5) for c in (-0.3, -0.6)),
+)
+#: Its scenes: the tissue held at gap_mm with albedo (calibration target 0.35; the darkest of [tissue] 0.2).
+BEYOND_SCENES = {"tissue": (1.5, TISSUE_ALBEDO), "tissue_far": (1.9, TISSUE_ALBEDO),
+                 "tissue_dark": (1.5, DARK_ALBEDO), "tissue_dark_far": (1.9, DARK_ALBEDO)}
+
+
+def _beyond_scene(scene: str) -> SceneSpec:
+    gap_mm, albedo = BEYOND_SCENES[scene]
+    return replace(TISSUE_SCENE, gap_mm=gap_mm, albedo=albedo)
+
+
+def _fault_label(f: SensorFault) -> str:
+    if f.kind == "fouled_window":
+        return f"fouled_window transmission={f.transmission:g} backscatter={f.backscatter:g}"
+    return f"gain_drift change={f.change:g} over_s={f.over_s:g} cause={f.cause}"
+
+
+def run_beyond(config: Config, seed: int, faults: tuple[SensorFault, ...] = BEYOND_FAULTS,
+               scenes: tuple[str, ...] = tuple(BEYOND_SCENES)) -> list[dict[str, Any]]:
+    """``faults_beyond`` (module docstring): per fault and scene, how unit 0 was reported while the
+    fault lasted and whether its clearance still held the true gap."""
+    rows = []
+    with quiet_health_log():
+        for scene in scenes:
+            clean, calibration = _run(config, None, scene, seed)
+            for f in faults:
+                faulty, _ = _run(config, f.kind, scene, seed, calibration, sensor_fault=f)
+                r = _score(config, f.kind, clean, faulty)
+                during = dict.fromkeys(("safe", "warning", "unknown", "intrusion"), 0)
+                for t, seq, update, _truth in faulty.steps:
+                    if seq is not None and T_FAULT_S <= t < T_CLEAR_S:
+                        during[Zone(int(update.zones[0])).name.lower()] += 1
+                params = {k: getattr(f, k) for k in SENSOR_FAULT_PARAMS[f.kind]}
+                rows.append({"fault": _fault_label(f), "kind": f.kind, "params": params, "scene": scene,
+                             "gap_mm": BEYOND_SCENES[scene][0], "albedo": BEYOND_SCENES[scene][1],
+                             "zones_during_fault": during, "false_safe_frames": r["false_safe_frames"],
+                             "clearance_far_frames": r["clearance_far_frames"],
+                             "point_gap_far_frames": r["point_gap_far_frames"]})
+    return rows
+
+
 def _worst(per_scene: dict[str, dict[str, Any]]) -> dict[str, Any]:
     """The fault's headline figures: the worst of its scenes."""
     rows = list(per_scene.values())
@@ -267,6 +343,8 @@ def _worst(per_scene: dict[str, dict[str, Any]]) -> dict[str, Any]:
         "safe_reported_during_fault": any(r["safe_reported_during_fault"] for r in rows),
         "safe_before_unknown_ms": max(r["safe_before_unknown_ms"] for r in rows),
         "false_safe_frames": sum(r["false_safe_frames"] for r in rows),
+        "clearance_far_frames": sum(r["clearance_far_frames"] for r in rows),
+        "point_gap_far_frames": sum(r["point_gap_far_frames"] for r in rows),
         "recovered_ms": None if any(x is None for x in recovered) else max(recovered),
         "reason": next((r["reason"] for r in rows if r["reason"]), None),
         "scenes": per_scene,
@@ -274,7 +352,8 @@ def _worst(per_scene: dict[str, dict[str, Any]]) -> dict[str, Any]:
 
 
 def run(ctx: ExperimentContext, kinds: tuple[str, ...] = KINDS,
-        scene_runner: Callable[[Config, str, int, str], dict[str, Any]] = run_fault) -> SectionResult:
+        scene_runner: Callable[[Config, str, int, str], dict[str, Any]] = run_fault,
+        beyond_runner: Callable[[Config, int], list[dict[str, Any]]] = run_beyond) -> SectionResult:
     """The ``faults`` section of ``circumsense experiments`` (the same in ``--quick``: ~2 s per fault)."""
     out: dict[str, dict[str, Any]] = {}
     for i, kind in enumerate(kinds):
@@ -292,18 +371,35 @@ def run(ctx: ExperimentContext, kinds: tuple[str, ...] = KINDS,
           f"frame with the same run without the fault; the host polls every {1000 * POLL_S:.0f} ms. Target: no "
           "false safe; corrupt data unknown within 50 ms.", "",
           "| fault | scene | corrupt unit-frames | time to unknown (ms) | safe on corrupt data (ms) | "
-          "false-safe frames | recovered after (ms) | reason |",
-          "|---|---|---|---|---|---|---|---|"]
+          "false-safe frames | clearance beyond the truth (frames) | point estimate far (frames) | "
+          "recovered after (ms) | reason |",
+          "|---|---|---|---|---|---|---|---|---|---|"]
     for kind, r in out.items():
         for scene, s in r["scenes"].items():
             t = ms(s["time_to_unknown_ms"]) if s["corrupt_frames"] else "-"
             md.append(f"| {kind} | {scene} | {s['corrupt_frames']} | {t} | {s['safe_before_unknown_ms']:.0f}"
                       f"{' **(over 50)**' if s['safe_reported_during_fault'] else ''} | "
                       f"{'**' + str(s['false_safe_frames']) + '**' if s['false_safe_frames'] else 0} | "
+                      f"{s['clearance_far_frames']} | {s['point_gap_far_frames']} | "
                       f"{ms(s['recovered_ms'])} | {s['reason'] or ''} |")
+    beyond = beyond_runner(ctx.config, ctx.seed)
+    md += ["", "### Beyond what the ring can observe", "",
+           "A film that absorbs, or an emitter that loses efficiency at its normal current, changes nothing "
+           "this ring can measure (no current, no dark level, no reference reflection): it reads like darker "
+           "tissue. The darkness `[tissue]` admits is the only margin. Unit 0 from 1.0 s to 2.0 s, tissue "
+           "held inside the warning distance:", "",
+           "| fault | tissue gap (mm) | tissue albedo | unit 0 during the fault (safe / warning / intrusion / "
+           "unknown frames) | false-safe frames | clearance beyond the truth (frames) |",
+           "|---|---|---|---|---|---|"]
+    for b in beyond:
+        d = b["zones_during_fault"]
+        fs = b["false_safe_frames"]
+        md.append(f"| {b['fault']} | {b['gap_mm']:g} | {b['albedo']:g} | "
+                  f"{d['safe']} / {d['warning']} / {d['intrusion']} / {d['unknown']} | "
+                  f"{f'**{fs}**' if fs else 0} | {b['clearance_far_frames']} |")
     md += ["", "A corrupt-frame count of 0 means the host saw the same data as without the fault (lit - dark "
            "cancels a steady ambient flash; a drifting emitter changes nothing with nothing in view). "
            "Stuck, dead, disconnected and intermittent inputs are caught by the pull-up probe, a dead LED by its "
            "current, a stuck detector by its bright dark conversion, all on their first faulted frame; a stalled "
            "link only once its last frame is older than `zones.stale_s`. docs/latency.md.", ""]
-    return SectionResult(results={"faults": out}, report_md="\n".join(md))
+    return SectionResult(results={"faults": out, "faults_beyond": beyond}, report_md="\n".join(md))
