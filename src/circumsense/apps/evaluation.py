@@ -34,6 +34,7 @@ import numpy as np
 from circumsense.config import Config
 from circumsense.messages import FloatArray, MapUpdate, RangeStatus, RawFrame, Truth, Zone
 from circumsense.session import Step
+from circumsense.viz.figures import TimelineRow
 
 
 class MocapAligner:
@@ -187,8 +188,7 @@ class Evaluator:
         self._prev_true_gap: FloatArray | None = None
         self._prev_t_s = 0.0
         maxlen = max(10, int(self.timeline_s * self.config.rate_hz))
-        self.timeline: deque[tuple[float, FloatArray, FloatArray, FloatArray, FloatArray, np.ndarray]] = deque(
-            maxlen=maxlen)
+        self.timeline: deque[TimelineRow] = deque(maxlen=maxlen)
         self.snapshot: MapUpdate | None = None
         self.snapshot_cable_lengths_mm: FloatArray | None = None
         self._unit_channels = np.asarray(self.config.unit_channels, dtype=np.intp)
@@ -254,8 +254,8 @@ class Evaluator:
         self.zone_frames[np.arange(update.n_units), update.zones] += 1
         self._track_events(t, update.zones, true_gap_mm)
         raw_counts = frame.readings_counts[self._unit_channels]
-        self.timeline.append((t, raw_counts, update.filtered_counts, update.gap_mm, true_gap_mm,
-                              update.zones.copy()))
+        self.timeline.append(TimelineRow(t, raw_counts, update.filtered_counts, update.gap_mm, update.gap_min_mm,
+                                         update.gap_max_mm, true_gap_mm, update.zones.copy()))
         score = int((update.zones == Zone.INTRUSION).sum() * 4 + (update.zones == Zone.WARNING).sum() * 2)
         if (score >= self._snapshot_score and score > 0) or self.snapshot is None:
             self.snapshot, self._snapshot_score = update, max(score, self._snapshot_score)

@@ -8,12 +8,25 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from circumsense.config import Config
 from circumsense.messages import ZONE_COLORS, FloatArray, MapUpdate, Zone
+
+
+class TimelineRow(NamedTuple):
+    """One frame of :attr:`circumsense.apps.evaluation.Evaluator.timeline`, per unit (shape (n_units,) each)."""
+
+    t_s: float
+    raw_counts: FloatArray
+    filtered_counts: FloatArray
+    gap_mm: FloatArray  #: the point estimate, on calibration conditions
+    gap_min_mm: FloatArray  #: the gap interval the zones are decided from (NaN: unknown)
+    gap_max_mm: FloatArray
+    true_gap_mm: FloatArray
+    zones: np.ndarray
 
 
 def _pyplot() -> Any:
@@ -136,17 +149,21 @@ def plot_map(path: str | Path, config: Config, update: MapUpdate, backbone_world
     return out
 
 
-def plot_timeseries(path: str | Path, unit_names: Sequence[str],
-                    timeline: Sequence[tuple[float, FloatArray, FloatArray, FloatArray, FloatArray, np.ndarray]],
+def plot_timeseries(path: str | Path, unit_names: Sequence[str], timeline: Sequence[TimelineRow],
                     *, intrusion_mm: float, warning_mm: float, max_distance_mm: float) -> Path:
-    """Raw and filtered readings, estimated and true gaps, and zones over time, one row per unit."""
+    """Raw and filtered readings, estimated and true gaps, the gap interval and zones over time, one row
+    per unit (``timeline``: :attr:`circumsense.apps.evaluation.Evaluator.timeline`)."""
     plt = _pyplot()
-    t = np.array([row[0] for row in timeline])
-    raw = np.array([row[1] for row in timeline])
-    filt = np.array([row[2] for row in timeline])
-    gap = np.array([row[3] for row in timeline])
-    true = np.array([row[4] for row in timeline])
-    zones = np.array([row[5] for row in timeline])
+    t = np.array([row.t_s for row in timeline])
+    raw = np.array([row.raw_counts for row in timeline])
+    filt = np.array([row.filtered_counts for row in timeline])
+    gap = np.array([row.gap_mm for row in timeline])
+    top = max_distance_mm * 1.2
+    # the interval, clipped to the plot: +inf (nothing bounds it from above) reaches the top
+    lo = np.clip(np.array([row.gap_min_mm for row in timeline]), 0, top)
+    hi = np.clip(np.array([row.gap_max_mm for row in timeline]), 0, top)
+    true = np.array([row.true_gap_mm for row in timeline])
+    zones = np.array([row.zones for row in timeline])
     n = len(unit_names)
     fig, axes = plt.subplots(n, 2, figsize=(13, 2.2 * n + 0.6), dpi=100, sharex=True, squeeze=False)
     for i, name in enumerate(unit_names):
@@ -154,7 +171,9 @@ def plot_timeseries(path: str | Path, unit_names: Sequence[str],
         a.plot(t, raw[:, i], color="0.65", lw=0.6, label="raw")
         a.plot(t, filt[:, i], color="C0", lw=1.0, label="filtered")
         a.set_ylabel(f"{name}\ncounts", fontsize=8)
-        b.plot(t, np.clip(true[:, i], 0, max_distance_mm * 1.2), color="k", lw=1.0, label="true gap")
+        b.fill_between(t, lo[:, i], hi[:, i], where=np.isfinite(lo[:, i]), color="C0", alpha=0.18, lw=0,
+                       label="gap interval ([tissue])")
+        b.plot(t, np.clip(true[:, i], 0, top), color="k", lw=1.0, label="true gap")
         b.plot(t, gap[:, i], color="C3", lw=0.9, label="estimated gap")
         for zone in (Zone.WARNING, Zone.INTRUSION, Zone.UNKNOWN):
             mask = zones[:, i] == zone
