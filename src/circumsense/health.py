@@ -155,6 +155,7 @@ class HealthMonitor:
         self._prev_reference = np.full(n, np.nan)
         self._none = np.zeros(n, dtype=bool)
         self._led_bad = self._dark_bad = self._none
+        self._led_stays_on = False
         self._last_led: FloatArray | None = None
         self._last_dark: FloatArray | None = None
         self._last_change = np.full(n, _NEVER, dtype=np.int64)  # frame of each unit's last change
@@ -284,6 +285,14 @@ class HealthMonitor:
         # bright with its LED off is blinded by ambient light or held by something else.
         self._led_bad = (led_counts < h.led_min_counts) | (led_counts > h.led_max_counts) if led_counts is not None \
             else self._none
+        # Every LED returns through one sense resistor and each current conversion lights one LED: more
+        # than one unit reading high means an LED that should be dark is on during the others' -- one
+        # that does not switch off, which lights its own unit's dark conversion too, so that unit's
+        # lit - dark reads "nothing in view" whatever is there. Which one cannot be told for sure:
+        # every unit on the sense input is unknown.
+        self._led_stays_on = led_counts is not None and int((led_counts > h.led_max_counts).sum()) >= 2
+        if self._led_stays_on:
+            self._led_bad = np.ones(self.n_units, dtype=bool)
         self._dark_bad = dark_counts >= h.dark_max_counts if dark_counts is not None else self._none
         self._last_led, self._last_dark = led_counts, dark_counts
         rail = (self._rail_run >= h.rail_samples) | (self._rail_high & (self._rail_run >= h.rail_high_samples))
@@ -358,6 +367,11 @@ class HealthMonitor:
                 reason = ""
             elif link_reason:
                 reason = link_reason
+            elif self._led_stays_on and self._last_led is not None:
+                high = np.flatnonzero(self._last_led > h.led_max_counts)
+                reason = (f"LED or optics: an LED stays lit: the LED current reads above {h.led_max_counts:.0f} "
+                          f"counts on {unit_list(high.tolist())} with one LED meant to be on (a shorted LED "
+                          "driver or pin? it hides what its unit sees); every unit on the sense input is unknown")
             elif self._led_bad[u] and self._last_led is not None:
                 reason = (f"LED or optics: LED current {self._last_led[u]:.0f} counts, expected "
                           f"{h.led_min_counts:.0f}-{h.led_max_counts:.0f} (a dead, open or shorted LED, or its wire)")

@@ -221,3 +221,31 @@ def test_with_led_switching_a_probe_spike_onto_a_repeating_dark_level_is_not_a_f
         lit_prev = lit
     assert not any(flagged[:35]), [k for k, f in enumerate(flagged) if f]
     assert flagged[35]
+
+
+@pytest.mark.parametrize("high_units, all_flagged", [((0,), False), ((1, 2, 3), True), ((1, 2), True)])
+def test_an_led_current_high_on_several_units_turns_every_unit_unknown(high_units: tuple[int, ...],
+                                                                          all_flagged: bool) -> None:
+    """Each LED-current conversion lights one LED through a shared sense resistor. One unit reading high
+    is its own LED (shorted: ~30 % high): that unit alone. Several reading high carry an LED that does
+    not switch off, which hides what its own unit sees -- and that unit's current reads normal: every
+    unit is unknown, and the reason says an LED stays lit."""
+    mon = HealthMonitor(CONFIG, _curves(_calibration()))
+    n = CONFIG.n_units
+    rng = np.random.default_rng(6)
+    bad = np.zeros(n, dtype=bool)
+    for k in range(10):
+        dark = 12.0 + rng.integers(-1, 2, n).astype(float)
+        lit = 112.0 + rng.integers(-1, 2, n).astype(float)
+        probe = dark + 35.0
+        led = np.full(n, 58.0) + rng.integers(-1, 2, n)
+        if k >= 5:
+            led[list(high_units)] = 116.0
+        reading = lit - dark
+        bad = mon.check(k / 100, k, reading, reading, np.isfinite(reading), probe, dark, led)
+        if k < 5:
+            assert not bad.any()
+    expected = np.ones(n, dtype=bool) if all_flagged else np.isin(np.arange(n), high_units)
+    np.testing.assert_array_equal(bad, expected)
+    reasons = mon.reasons()
+    assert all(("stays lit" in reasons[u]) == all_flagged for u in np.flatnonzero(expected))

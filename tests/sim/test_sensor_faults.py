@@ -233,3 +233,30 @@ def test_swapped_calibration_exchanges_two_units_curves_and_keeps_the_names() ->
         swapped_calibration(calib, 1, 1)
     with pytest.raises(ConfigError, match="ring9"):
         swapped_calibration(calib, 0, "ring9/u0")
+
+
+def test_an_led_stuck_on_lights_its_dark_conversion_and_every_other_units_current_conversion() -> None:
+    """v3 (LED switching, one pin per LED, one shared sense resistor): unit 1's LED stays lit from 1 s.
+    Its dark conversion then sees the scene as its lit one does, so lit - dark reads ~0 (nothing in
+    view, with the tube wall 1 mm away); every other unit's current conversion carries its current too
+    (roughly double); unit 1's own is unchanged."""
+    scene = build_scene(CFG, SceneSpec("tube", bore_mm=13.0), 5)
+
+    def make(f: list[SensorFault]) -> SimSource:
+        return SimSource(CFG, scene.world, scene.motion, 5, electronics=PARAMS, mocap=None, sensor_faults=f)
+
+    healthy, faulty = make([]), make([SensorFault("led_stuck_on", unit=1, t_start_s=1.0)])
+    pairs = [(healthy.next_frame()[0], faulty.next_frame()[0]) for _ in range(200)]
+    ch = CFG.unit_channels
+    for f0, f1 in pairs:
+        assert f0.led_counts is not None and f1.led_counts is not None
+        assert f1.dark_counts is not None and f0.dark_counts is not None
+        if f0.t_s < 1.0:
+            np.testing.assert_array_equal(f1.led_counts, f0.led_counts)
+            continue
+        assert f0.readings_counts[ch[1]] > 50  # the wall is in view of the healthy unit ...
+        assert abs(f1.readings_counts[ch[1]]) < 8  # ... and the stuck-on one reads nothing in view
+        assert f1.dark_counts[ch[1]] > f0.dark_counts[ch[1]] + 50
+        others = [c for i, c in enumerate(ch) if i != 1]
+        assert np.all(f1.led_counts[others] > 1.6 * f0.led_counts[others])
+        assert abs(f1.led_counts[ch[1]] - f0.led_counts[ch[1]]) <= 3

@@ -33,7 +33,7 @@ URL options (all optional; each at most once, except ``sensor_fault``)::
     sensor_fault=KIND:UNIT@T_START[-T_END][:NAME=VALUE]...
                     a unit's optical or electronic fault inside the simulator, from T_START s
                     (to T_END s); KIND one of dead_led, fouled_window, gain_drift, stuck_mid,
-                    intermittent; items separated by commas (circumsense.sim.sensor_faults)
+                    intermittent, led_stuck_on; items separated by commas (circumsense.sim.sensor_faults)
 
     fault=...       wire faults, comma-separated, each NAME:P with probability P per frame:
                     flip:P     flip one random bit of the frame

@@ -55,7 +55,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from circumsense.errors import ConfigError
-from circumsense.messages import FloatArray
+from circumsense.messages import BoolArray, FloatArray
 
 
 @dataclass(frozen=True)
@@ -367,6 +367,17 @@ class LedState:
         total = float((g * headroom).sum()) / (1.0 + common * float(g.sum()))
         return np.maximum(g * (headroom - common * total), 0.0)
 
+    def sense_a(self, params: ElectronicsParams, lit: BoolArray) -> float:
+        """The current through the shared sense resistor with the LEDs in ``lit`` on at once, A.
+
+        One pin per LED: each branch is its pin and series resistor, the sense resistor is common,
+        so the cathodes sit at ``R_sense I_total`` (one LED alone: :meth:`current_a`). Used where
+        an LED that should be off is on during another's current conversion (``led_stuck_on``).
+        """
+        headroom = np.maximum(params.led_pin_v - self.vf_v, 0.0)[lit]
+        g = self.drive[lit] / (params.led_series_ohm + params.led_pin_ohm)
+        return float((g * headroom).sum()) / (1.0 + params.sense_ohm * float(g.sum()))
+
 
 @dataclass(frozen=True)
 class LedSample:
@@ -576,7 +587,8 @@ class Electronics:
         probe = counts_from_volts(probe_volts(v_lin, pullup, p), drift + fast_noise(p, drift.shape, rng), p)
         return counts, probe
 
-    def sample_leds(self, relative: FloatArray, t_s: float | None = None, shared: bool = False) -> LedSample:
+    def sample_leds(self, relative: FloatArray, t_s: float | None = None, shared: bool = False,
+                    stuck_on: BoolArray | None = None) -> LedSample:
         """One v3 frame: every unit's lit, dark, probe and LED-current conversions, counts (module docstring).
 
         Parameters
@@ -590,6 +602,10 @@ class Electronics:
         shared : bool
             One LED line for the ring: the LED conversion is the sum of every unit's current,
             sent for each unit, and the darks are taken further ahead of the lits.
+        stuck_on : ndarray of bool, shape (n_units,), optional
+            LEDs that cannot be switched off (one pin per LED): their current flows through the
+            shared sense resistor during every other unit's LED-current conversion too. (What they
+            do to their own unit's dark conversion is the caller's: it sees the scene.)
         """
         rng, pullup = self._probe()
         if self.led_rng is None or self.leds is None:
@@ -608,6 +624,11 @@ class Electronics:
         probe = counts_from_volts(probe_volts(v_dark, pullup, p), drift + fast_noise(p, drift.shape, rng), p)
         current_a = leds.current_a(p, shared)
         sense_v = np.full(g.n_units, current_a.sum()) if shared else current_a
+        if stuck_on is not None and stuck_on.any() and not shared:
+            units = np.arange(g.n_units)
+            others_on = [stuck_on & (units != i) for i in units]
+            sense_v = np.array([leds.sense_a(p, on | (units == i)) if on.any() else current_a[i]
+                                for i, on in zip(units, others_on, strict=True)])
         k = 1 if shared else g.n_units
         white = math.sqrt(p.sense_white_var_counts2) * self.led_rng.standard_normal(k)
         led = counts_from_volts(sense_v * p.sense_ohm, np.broadcast_to(white, (g.n_units,)), p)

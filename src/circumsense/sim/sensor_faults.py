@@ -26,6 +26,9 @@ configuration order; a fault is active for frames at ``t_start_s <= t < t_end_s`
 ``stuck_mid``       the phototransistor fails to a constant collector current: the output node sits
                     at the level that reads ``level_counts`` (default 512) whatever the light, with
                     the load resistor, soft cap, pull-up probe and ADC noise working as before.
+``led_stuck_on``    the LED's switch fails closed (a shorted driver transistor or pin): the LED stays lit
+                    through the dark conversion and the pull-up probe, which then see the scene as the
+                    lit conversion does; its current is normal. Protocol v3 (LED switching) only.
 ``intermittent``    a cracked connector or joint on the unit's signal line: it alternates between
                     closed (good readings) and open, as a random telegraph with mean dwell times
                     ``good_s`` (default 0.5 s) and ``bad_s`` (default 0.05 s), starting open at
@@ -66,7 +69,7 @@ import numpy as np
 from circumsense.errors import ConfigError
 from circumsense.messages import FloatArray
 
-SENSOR_FAULT_KINDS = ("dead_led", "fouled_window", "gain_drift", "stuck_mid", "intermittent")
+SENSOR_FAULT_KINDS = ("dead_led", "fouled_window", "gain_drift", "stuck_mid", "intermittent", "led_stuck_on")
 #: The parameters each kind takes (the others keep their defaults and are ignored).
 SENSOR_FAULT_PARAMS: dict[str, tuple[str, ...]] = {
     "dead_led": (),
@@ -74,6 +77,7 @@ SENSOR_FAULT_PARAMS: dict[str, tuple[str, ...]] = {
     "gain_drift": ("change", "over_s", "cause"),
     "stuck_mid": ("level_counts",),
     "intermittent": ("good_s", "bad_s"),
+    "led_stuck_on": (),
 }
 GAIN_DRIFT_CAUSES = ("efficiency", "current")
 _GRAMMAR = "KIND:UNIT@T_START[-T_END][:NAME=VALUE]..."
@@ -270,6 +274,14 @@ class SensorFaultInjector:
         out = np.zeros(self.n_units, dtype=bool)
         for f in self.faults:
             if f.kind == "stuck_mid" and f.active(t_s):
+                out[f.unit] = True
+        return out
+
+    def stuck_on_units(self, t_s: float) -> np.ndarray:
+        """Units whose LED cannot be switched off (``led_stuck_on``) at ``t_s``, shape (n_units,) bool."""
+        out = np.zeros(self.n_units, dtype=bool)
+        for f in self.faults:
+            if f.kind == "led_stuck_on" and f.active(t_s):
                 out[f.unit] = True
         return out
 

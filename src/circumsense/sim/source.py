@@ -229,12 +229,15 @@ class SimSource:
         led: FloatArray | None = None
         full_scale = float(self.electronics_params.full_scale_counts)
         if self.leds:
-            smp = self.electronics.sample_leds(relative, t_sample, shared=self.shared_led_line)
+            stuck_on = faults.stuck_on_units(t) if faults is not None else None
+            smp = self.electronics.sample_leds(relative, t_sample, shared=self.shared_led_line, stuck_on=stuck_on)
             lit, dark_u, probe_u, led_u = smp.lit, smp.dark, smp.probe, smp.led
             if faults is not None:
                 led_u = led_u * faults.led_drive(t)  # the fault models' LED current (a dead LED draws none)
-                stuck = faults.stuck_units(t)
-                if stuck.any():  # a stuck phototransistor reads its constant current with the LED off too
+                # a stuck phototransistor reads its constant current with the LED off too; an LED that
+                # cannot be switched off lights the dark conversion and the probe as it lights the lit one
+                stuck = faults.stuck_units(t) | stuck_on
+                if stuck.any():
                     probe_u = np.where(stuck, lit + (probe_u - dark_u), probe_u)
                     dark_u = np.where(stuck, lit, dark_u)
             lit_c, probe = self._per_channel(lit), self._per_channel(probe_u)

@@ -56,13 +56,14 @@ REASON = {
     "disconnected": r"disconnect|open input|unplugged",
     "link_stall": r"stale|no fresh",
     "corruption": r"CRC|corrupt",
-    "dead_led": r"LED or optics",
+    "dead_led": r"LED or optics: LED current",
     "stuck_mid": r"LED off|stuck detector",
     "intermittent": r"disconnect|open input",
     "swapped_calibration": r"fingerprint.*swapped",
+    "led_stuck_on": r"stays lit",
 }
 AT_ONCE = ("dead", "stuck", "saturation", "disconnected", "dead_led", "stuck_mid", "intermittent",
-           "swapped_calibration")
+           "swapped_calibration", "led_stuck_on")
 LINK_KINDS = ("link_stall", "corruption")
 
 
@@ -82,7 +83,7 @@ def test_every_fault_kind_is_run_in_every_scene(section) -> None:
     for kind, r in section[0].items():
         assert set(r["scenes"]) == set(SWAP_SCENES if kind == "swapped_calibration" else SCENES)
     assert {"dead_led", "fouled_window", "gain_drift", "swapped_calibration", "stuck_mid",
-            "intermittent"} <= set(section[0])
+            "intermittent", "led_stuck_on"} <= set(section[0])
 
 
 @pytest.mark.parametrize("kind", KINDS)

@@ -15,7 +15,7 @@ The faults (unit 0, or the whole ring or link):
 - the optical faults of :mod:`circumsense.sim.sensor_faults` inside the simulated signal chain
   (``dead_led``, ``fouled_window``, ``gain_drift`` -- down 30 % over 0.5 s, by the emitter's
   efficiency -- ``gain_drift_current`` -- the same through a sagging LED current -- ``stuck_mid``,
-  ``intermittent``), with their default parameters;
+  ``intermittent``, ``led_stuck_on``), with their default parameters;
 - ``swapped_calibration``: the host runs with the calibration entries of units 0 and 1 exchanged,
   for the whole run (also with the tissue in front of unit 1: ``tissue_u1``).
 
@@ -103,7 +103,8 @@ GAP_ONLY_KINDS = ("gain_drift", "gain_drift_current", "swapped_calibration")
 DATA_KINDS = ("ambient_flash", "intermittent", *GAP_ONLY_KINDS)
 #: The darkest tissue of the default ``[tissue]`` range (albedo; the calibration target is 0.35).
 DARK_ALBEDO = 0.2
-SENSOR_KINDS = ("dead_led", "fouled_window", "gain_drift", "gain_drift_current", "stuck_mid", "intermittent")
+SENSOR_KINDS = ("dead_led", "fouled_window", "gain_drift", "gain_drift_current", "stuck_mid", "intermittent",
+                "led_stuck_on")
 HOST_KINDS = ("swapped_calibration",)
 #: Every fault this section runs, in report order.
 KINDS = (*FAULT_KINDS, *SENSOR_KINDS, *HOST_KINDS)
