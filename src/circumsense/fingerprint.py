@@ -12,7 +12,10 @@ alike and cancels), with the fingerprint. A unit off by more than
 ``health.fingerprint_tolerance_frac`` is not the unit calibrated under that name -- a swapped
 connector, an edited file, another ring's calibration: it is named (with the unit whose fingerprint
 it does match, when one does) and stays ``UNKNOWN`` for the session, until it is recalibrated or the
-check is switched off (``health.fingerprint_check = false``, ``--accept-fingerprint``). Until the
+check is switched off (``health.fingerprint_check = false``, ``--accept-fingerprint``). So do the
+other units of its ring: a mismatch is strong evidence, a match weak (LEDs of one build draw
+currents within a few percent of each other), so a file that fails on one unit may be another
+ring's, its other units matching by chance. Until the
 check is done the units with a fingerprint are ``UNKNOWN`` ("checking"). The LED current does not
 depend on what is in front of the unit, so tissue in view at start changes nothing here.
 
@@ -156,7 +159,26 @@ class LedReference:
                 f"taken out), calibrated {self.fingerprint[u]:.1f}: not the unit calibrated as {self.names[u]}"
                 f"{like}. Recalibrate, or accept it with --accept-fingerprint")
             log.warning("%s: %s", self.names[u], self._foreign_reason[u])
-        self.foreign = off
+        # A mismatch is strong evidence, a match weak (units of one build draw currents within a few %
+        # of each other): a ring with any unit off may carry another ring's calibration, whose other
+        # units then match by chance (measured: seed 0's file on seed 4's simulated ring passed unit 0,
+        # which read safe with the darkest tissue at 1.9 mm). Every unit of that ring is unknown.
+        suspect = off.copy()
+        for ring in np.unique(self.ring_of_unit[off]).tolist():
+            members = self.ring_of_unit == ring
+            failed_units = np.flatnonzero(members & off).tolist()
+            failed = ", ".join(self.names[j] for j in failed_units)
+            verb = "does" if len(failed_units) == 1 else "do"
+            for u in np.flatnonzero(members & ~off & np.isfinite(self.fingerprint)).tolist():
+                suspect[u] = True
+                self._foreign_reason[u] = (
+                    f"fingerprint: {failed} of this ring {verb} not match the calibration, so it may be another "
+                    f"ring's or swapped, and {self.names[u]}'s match (within "
+                    f"{100 * tol:g} %) proves little: recalibrate, or accept it with --accept-fingerprint")
+            if (members & ~off & np.isfinite(self.fingerprint)).any():
+                log.warning("%s: %s", failed, "every unit of the ring is unknown (the calibration may not be "
+                            "this ring's); --accept-fingerprint to use it anyway")
+        self.foreign = suspect
         self.checking[:] = False
 
     def reasons(self) -> list[str]:

@@ -50,10 +50,24 @@ def test_a_swapped_pair_is_named_and_stays_unknown(caplog: pytest.LogCaptureFixt
     with caplog.at_level(logging.WARNING, logger="circumsense.health"):
         _, ups = _updates(swapped)
     last = ups[-1]
-    assert last.zones.tolist() == [Zone.UNKNOWN, Zone.UNKNOWN, Zone.SAFE, Zone.SAFE]
+    # the pair is named; the ring's other units match, but a file that fails anywhere may be another
+    # ring's, whose units would match by chance: they are unknown too, and say why
+    assert last.zones.tolist() == [Zone.UNKNOWN] * 4
     assert "ring0/u1" in last.reasons[0] and "swapped" in last.reasons[0]
-    assert "ring0/u0" in last.reasons[1] and np.isnan(last.gap_mm[:2]).all()
+    assert "ring0/u0" in last.reasons[1] and np.isnan(last.gap_mm).all()
+    assert all("ring0/u0, ring0/u1 of this ring do not match" in r for r in last.reasons[2:])
     assert sum("not the unit calibrated as" in m for m in caplog.messages) == 2  # once each, not per frame
+
+
+def test_another_rings_calibration_turns_the_whole_ring_unknown_where_one_unit_matches_by_chance() -> None:
+    """Seed 0's calibration file on seed 4's simulated ring (another ring of the same build): unit 1's LED
+    current is off, units 0, 2 and 3 match within the tolerance by chance. Trusting unit 0 made it read
+    safe with the darkest tissue 1.9 mm in front of it; now every unit of the ring is unknown."""
+    _, ups = _updates(simring.calibration("default", 0), seed=4)
+    last = ups[-1]
+    assert (last.zones == Zone.UNKNOWN).all()
+    assert "not the unit calibrated as ring0/u1" in last.reasons[1]
+    assert all("ring0/u1 of this ring does not match the calibration" in last.reasons[u] for u in (0, 2, 3))
 
 
 def test_accepting_the_fingerprint_runs_the_units_as_they_are() -> None:
