@@ -97,6 +97,12 @@ class LedReference:
         if not self._seen_led:
             self._seen_led = True
             self.checking = np.isfinite(self.fingerprint) if self.check_identity else self.checking
+            blind = np.flatnonzero(~np.isfinite(self.fingerprint)).tolist()
+            if self.check_identity and blind:
+                log.warning("%s: the calibration holds no LED fingerprint, so %s identity is not checked: another "
+                            "ring's or a swapped calibration would go unnoticed (and could read safe). Recalibrate "
+                            "on this ring with LED currents (protocol v3), or `calibrate check` it in a tube",
+                            ", ".join(self.names[u] for u in blind), "its" if len(blind) == 1 else "their")
         h = self.h
         led = np.asarray(led_counts, dtype=np.float64)
         healthy = (led >= h.led_min_counts) & (led <= h.led_max_counts)  # the others are the health check's

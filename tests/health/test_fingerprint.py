@@ -122,3 +122,17 @@ def test_frames_without_led_currents_skip_both_checks() -> None:
     frame = sim.next_frame()[0]
     assert not ref.step(None).any() and not ref.checking.any()
     assert ref.step(frame.led_counts).all()  # with them: checking
+
+
+def test_a_calibration_without_fingerprints_is_run_unchecked_and_says_so_once(
+        caplog: pytest.LogCaptureFixture) -> None:
+    """A file from before LED currents were recorded: nothing to check identity against, so the units run
+    (no false unknown), and the start says, once, that a foreign or swapped file would go unnoticed."""
+    calib = simring.calibration("default", 0)
+    bare = replace(calib, units=tuple(replace(u, fingerprint=replace(u.fingerprint, led_current_counts=None))
+                                      for u in calib.units))
+    with caplog.at_level(logging.WARNING, logger="circumsense.health"):
+        _, ups = _updates(bare)
+    assert (ups[-1].zones == Zone.SAFE).all()
+    lines = [m for m in caplog.messages if "holds no LED fingerprint" in m]
+    assert len(lines) == 1 and "ring0/u0, ring0/u1, ring0/u2, ring0/u3" in lines[0]
