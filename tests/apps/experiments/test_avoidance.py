@@ -32,6 +32,11 @@ def test_section_results_and_report(tmp_path: Path, monkeypatch: pytest.MonkeyPa
         assert r["contacts_on"] == 0
         assert r["intrusion_time_s_on"] < r["intrusion_time_s_off"]
         assert r["min_clearance_mm_on"] > 0 > r["min_clearance_mm_off"]
+    dark = out.results["avoidance_darkest_tissue"]
+    assert set(dark) == {"lumen", "bulge", "plate"} and all(KEYS <= set(r) and r["runs"] == 1 for r in dark.values())
+    # the same draws on darker tissue: the sensors read farther, so the controller holds back no more
+    assert all(dark[n]["min_clearance_mm_on"] <= res[n]["min_clearance_mm_on"] + 0.3 for n in dark)
+    assert "### On the darkest tissue" in out.report_md
     assert out.report_md.startswith("## Avoidance")
     assert "| lumen | 1 |" in out.report_md
     assert seen and seen[-1] == pytest.approx(1.0)

@@ -10,8 +10,10 @@ does not read them). Figures per scenario: runs with a contact
 intrusion distance, summed over runs), minimum true clearance, tip tracking
 error of the commanded motion, controller compute time per frame.
 
-Quick: 1 run per scenario (the whole quick run of every section must stay
-< 1 min); full: 50. Runs are spread over up to two worker processes; each
+The same again on the darkest tissue of the default ``[tissue]`` range (albedo 0.2,
+``avoidance_darkest_tissue``), where the point estimate the controller reads errs
+far. Quick: 1 run per scenario and tissue (the whole quick run of every section
+must stay < 1 min); full: 50, and 20 on the darkest tissue. Runs are spread over up to two worker processes; each
 run depends only on its own seed, so the figures do not depend on the
 scheduling.
 """
@@ -32,31 +34,40 @@ from circumsense.sim.world import World
 
 FULL_RUNS = 50
 QUICK_RUNS = 1
+#: Runs per scenario on the darkest tissue of the default ``[tissue]`` range (full; quick: QUICK_RUNS).
+DARK_RUNS = 20
+DARK_ALBEDO = 0.2
 DURATION_S = 4.0
 
 
-def one_run(name: str, run_seed: int, duration_s: float = DURATION_S) -> tuple[RunResult, RunResult]:
-    """Scenario ``name`` drawn with ``run_seed``, with avoidance on and off (same sensors, same calibration)."""
+def one_run(name: str, run_seed: int, duration_s: float = DURATION_S, albedo: float | None = None
+            ) -> tuple[RunResult, RunResult]:
+    """Scenario ``name`` drawn with ``run_seed``, with avoidance on and off (same sensors, same calibration);
+    ``albedo`` the tissue's (default: the calibration target's)."""
     config = multi_ring_config()
     robot = Robot(config.segments)
     probe = SimSource(config, World(), Motion(robot, StraightTrajectory(tuple(s.length_mm for s in config.segments))),
                       run_seed, mocap=None)
     calib = calibrate_source(probe, config)
-    on = run_closed_loop(config, make_scenario(name, config, run_seed, duration_s), avoidance=True, seed=run_seed,
-                         calibration=calib)
-    off = run_closed_loop(config, make_scenario(name, config, run_seed, duration_s), avoidance=False,
-                          seed=run_seed, calibration=calib)
+    def scenario() -> Any:
+        drawn = make_scenario(name, config, run_seed, duration_s)
+        if albedo is not None:
+            drawn.scene.albedo = albedo
+        return drawn
+
+    on = run_closed_loop(config, scenario(), avoidance=True, seed=run_seed, calibration=calib)
+    off = run_closed_loop(config, scenario(), avoidance=False, seed=run_seed, calibration=calib)
     return on, off
 
 
-def _one_run_args(args: tuple[str, int, float]) -> tuple[RunResult, RunResult]:
+def _one_run_args(args: tuple[str, int, float, float | None]) -> tuple[RunResult, RunResult]:
     return one_run(*args)
 
 
 def run_avoidance(runs: int, seed: int, duration_s: float = DURATION_S, workers: int = 1,
-                  progress: Any = None) -> dict[str, Any]:
-    """The section's figures: ``{scenario: {...}}`` (see the module docstring)."""
-    jobs = [(name, seed * 1000 + i, duration_s) for name in SCENARIOS for i in range(runs)]
+                  progress: Any = None, albedo: float | None = None) -> dict[str, Any]:
+    """The section's figures: ``{scenario: {...}}`` (see the module docstring); ``albedo`` the tissue's."""
+    jobs = [(name, seed * 1000 + i, duration_s, albedo) for name in SCENARIOS for i in range(runs)]
     results: list[tuple[RunResult, RunResult]] = []
     if workers > 1 and len(jobs) > 1:
         with ProcessPoolExecutor(max_workers=workers) as pool:
@@ -113,7 +124,9 @@ def run(ctx: ExperimentContext) -> SectionResult:
     """Section entry point (see :mod:`circumsense.apps.experiments.base`)."""
     runs = QUICK_RUNS if ctx.quick else FULL_RUNS
     workers = max(1, min(2, os.cpu_count() or 1))
-    res = run_avoidance(runs, ctx.seed, workers=workers, progress=ctx.progress)
+    res = run_avoidance(runs, ctx.seed, workers=workers, progress=lambda n, f: ctx.progress(n, 0.8 * f))
+    dark = run_avoidance(QUICK_RUNS if ctx.quick else DARK_RUNS, ctx.seed, workers=workers, albedo=DARK_ALBEDO,
+                         progress=lambda n, f: ctx.progress(n, 0.8 + 0.2 * f))
     cfg = multi_ring_config()
     md = "\n".join([
         "## Avoidance: closed loop on the map (issue 7)",
@@ -127,9 +140,16 @@ def run(ctx: ExperimentContext) -> SectionResult:
         "",
         report_table(res),
         "",
+        f"### On the darkest tissue of `[tissue]` (albedo {DARK_ALBEDO:g}; the calibration target is 0.35)",
+        "",
+        "The same scenarios and seeds. The controller's free space and remembered points come from the point "
+        "estimate `gap_mm`, which errs far on dark tissue (docs/avoidance.md): this is where it shows.",
+        "",
+        report_table(dark),
+        "",
         f"Controller compute per frame is host time on this machine ({os.cpu_count()} cores, shared).",
     ])
-    return SectionResult(results={"avoidance": res}, report_md=md + "\n")
+    return SectionResult(results={"avoidance": res, "avoidance_darkest_tissue": dark}, report_md=md + "\n")
 
 
 __all__ = ["FULL_RUNS", "QUICK_RUNS", "one_run", "report_table", "run", "run_avoidance"]
