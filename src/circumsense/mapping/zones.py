@@ -46,6 +46,8 @@ from circumsense.ranging import curve_sign, light_zero, reading_at_or_nearer
 SEVERITY = np.array([2, 0, 1, 3], dtype=np.int8)
 #: The zone of each severity (the inverse of :data:`SEVERITY`).
 ZONE_BY_SEVERITY = np.array([Zone.SAFE, Zone.WARNING, Zone.UNKNOWN, Zone.INTRUSION], dtype=np.int8)
+#: :data:`ZONE_BY_SEVERITY` indexed by the severity a unit holds, -1 (nothing held: unknown) included.
+_ZONE_BY_HELD = np.append(ZONE_BY_SEVERITY, np.int8(Zone.UNKNOWN))
 _SEV_SAFE, _SEV_WARNING, _SEV_UNKNOWN, _SEV_INTRUSION = 0, 1, 2, 3
 _NOTHING_HELD = -1
 # Plain ints in the per-frame code: an IntEnum member lookup costs more than the comparison.
@@ -212,6 +214,16 @@ class ZoneRule:
             f"holding the zone until {zones.release_samples} consistent samples clear it by {h:g} mm",
             REASON_UNCALIBRATED), dtype=object)
         self._always = np.ones(n, dtype=bool)
+        self._uncalibrated = ~curves.ok
+        # The four thresholds in one array, [[warning, warning exit], [intrusion, intrusion exit]]: one
+        # comparison gives the entry and the exit severities of every unit (``_severities``).
+        self._thr = np.array([[self._thr_w, self._thr_w_exit], [self._thr_i, self._thr_i_exit]])
+        # The status that makes a unit unknown beyond its band: OUT_OF_RANGE where the band ends before
+        # the warning distance, a status no reading has (-1) elsewhere (one comparison per frame).
+        self._no_band_status = np.where(self.out_of_range_is_safe, -1, _OUT_OF_RANGE).astype(np.int8)
+        # The last reasons and the codes they came from: the codes rarely change from frame to frame.
+        self._reason_codes = b""
+        self._reasons: tuple[str, ...] = ()
         self.zone: IntArray = np.zeros(n, dtype=np.int8)
         self.ambiguous: BoolArray = np.zeros(n, dtype=bool)  #: units whose reading may be on the near branch
 
@@ -222,6 +234,12 @@ class ZoneRule:
         ``thr_i >= thr_w``, so a reading past the intrusion threshold is past the warning one too: 1 + 2.
         """
         return (signed >= thr_w).view(np.int8) + 2 * (signed >= thr_i).view(np.int8)
+
+    def _severities(self, signed: FloatArray) -> IntArray:
+        """:meth:`_severity` at the entry and at the exit thresholds, shape (2, n_units): one comparison."""
+        past = (signed >= self._thr).view(np.int8)
+        sev: IntArray = past[0] + 2 * past[1]
+        return sev
 
     def decide(self, filtered_counts: FloatArray, fast_counts: FloatArray, status: IntArray,
                unhealthy: BoolArray, health_reasons: list[str], evidence: BoolArray | None = None,
@@ -260,7 +278,7 @@ class ZoneRule:
             the near branch this frame (their gap cannot be bounded away from contact).
         """
         invalid = status == _INVALID
-        no_band = (status == _OUT_OF_RANGE) & ~self.out_of_range_is_safe
+        no_band = status == self._no_band_status  # out of range where the band ends before the warning distance
         unknown = invalid | no_band | unhealthy
         # The nearer-looking of the two estimates (fmax ignores a NaN one).
         signed = np.fmax(filtered_counts * self.sign, fast_counts * self.sign)
@@ -271,44 +289,57 @@ class ZoneRule:
             self._top[:] = -np.inf
             self._latched[:] = self._far_known[:] = False
         no_data = unknown if evidence is None else ~evidence | invalid
-        self._no_data_run = np.where(no_data, self._no_data_run + 1, 0)
+        self._no_data_run = (self._no_data_run + 1) * no_data
         lost = no_data & (self._no_data_run > self._evidence_hold_frames)
-        hold = no_data & ~lost  # a short loss: the evidence stands, not updated from what is not data
+        hold = no_data ^ lost  # a short loss: the evidence stands, not updated from what is not data
         proof = signed < self.near_proof
         near = signed if near_counts is None else near_counts * self.sign
         reached = (near >= self.near_cross) | (self._top > -np.inf)
-        top = np.where(lost | proof, -np.inf, np.where(reached, np.fmax(self._top, near), -np.inf))
+        lost_or_proof = lost | proof
+        top = np.where(lost_or_proof, -np.inf, np.where(reached, np.fmax(self._top, near), -np.inf))
         self._top = np.where(hold, self._top, top)
         fell = (self._top >= self.near_cross) & (near < self._top - self._near_fall)
-        self._latched = np.where(hold, self._latched, ~lost & ~proof & (self._latched | fell))
+        self._latched = np.where(hold, self._latched, ~lost_or_proof & (self._latched | fell))
         self._far_known = np.where(hold, self._far_known, ~lost & ((self._far_known & ~self._latched) | proof))
-        ambiguous = self.near_possible & ~unknown & ~self._far_known
+        ambiguous = self.near_possible & ~(unknown | self._far_known)
         latched = ambiguous & self._latched
-        unresolved = ambiguous & ~self._latched
+        unresolved = ambiguous ^ latched
         self.ambiguous = ambiguous
-        entry = self._severity(signed, self._thr_w, self._thr_i)
-        entry[latched] = _SEV_INTRUSION
-        exit_ = self._severity(signed, self._thr_w_exit, self._thr_i_exit)  # never more severe than entry
-        exit_[latched] = _SEV_INTRUSION
+        sev = self._severities(signed)  # rows: entry, exit (the exit never more severe than the entry)
+        sev[:, latched] = _SEV_INTRUSION
+        entry, exit_ = sev
         held = self._held
         escalate = entry >= held
         releasing = ~escalate & (exit_ < held)
-        run = np.where(releasing, self._release_run + 1, 0)
+        run = (self._release_run + 1) * releasing
         release_now = releasing & (run >= self.cfg.release_samples)
-        new = np.where(escalate, entry, np.where(release_now, exit_, held)).astype(np.int8)
-        run[release_now] = 0
+        new = np.where(escalate, entry, np.where(release_now, exit_, held))
         # After a failed health check (or a reading whose branch is unknown) the way out goes through
         # the dwell; after a mere missing sample the next valid sample is taken as it is.
         out = unknown | unresolved
-        new = np.where(out, np.where(unhealthy | unresolved, _SEV_UNKNOWN, _NOTHING_HELD), new).astype(np.int8)
-        run[out] = 0
-        zone = np.where(out, _UNKNOWN, ZONE_BY_SEVERITY[np.maximum(new, 0)]).astype(np.int8)
+        new[out] = _NOTHING_HELD
+        new[unhealthy | unresolved] = _SEV_UNKNOWN
+        run[release_now | out] = 0
+        zone = _ZONE_BY_HELD[new]  # nothing held (-1, the last entry): unknown
         self._release_run, self._held, self.zone = run, new, zone
         # Why: the first cause that applies (argmax finds the first True row; the last row, always
         # True, is the default). One (11, n) array, where np.select would loop over the causes.
-        causes = np.array([unhealthy, ~self.calibrated, invalid, no_band, unresolved, latched, new == _SEV_UNKNOWN,
-                           new > entry, zone == _INTRUSION, zone == _WARNING, self._always])
+        causes = np.array([unhealthy, self._uncalibrated, invalid, no_band, unresolved, latched,
+                           new == _SEV_UNKNOWN, new > entry, zone == _INTRUSION, zone == _WARNING, self._always])
         code = _REASON_OF_CAUSE[causes.argmax(axis=0)]
-        # The texts by code in one gather (an object array), the health checks' own where they decided.
-        text = np.where(code == _R_HEALTH, np.array(health_reasons, dtype=object), self._reason_text[code])
-        return zone, tuple(text.tolist())
+        return zone, self._reason_texts(code, unhealthy, health_reasons)
+
+    def _reason_texts(self, code: IntArray, unhealthy: BoolArray, health_reasons: list[str]) -> tuple[str, ...]:
+        """The texts of the reason codes, the health checks' own where they decided.
+
+        Without a health reason the texts follow from the codes alone, which seldom change between
+        frames: the last tuple is handed out again while they do not (tuples are immutable).
+        """
+        if np.count_nonzero(unhealthy):
+            self._reason_codes = b""  # the health checks' texts change with their readings: not kept
+            text = np.where(code == _R_HEALTH, np.array(health_reasons, dtype=object), self._reason_text[code])
+            return tuple(text.tolist())
+        key = code.tobytes()
+        if key != self._reason_codes:
+            self._reason_codes, self._reasons = key, tuple(self._reason_text[code].tolist())
+        return self._reasons
