@@ -34,6 +34,7 @@ FloatArray = NDArray[np.float64]
 SMALL_THETA_RAD = 1e-4
 
 _BOTTOM_ROW = (0.0, 0.0, 0.0, 1.0)
+_BOTTOM_ROW_ARRAY = np.array(_BOTTOM_ROW)
 
 
 def _series_factors(theta: Any) -> tuple[Any, Any]:
@@ -129,22 +130,27 @@ def segment_transforms(theta_rad: ArrayLike, phi_rad: ArrayLike, length_mm: Arra
     theta, phi, length = np.broadcast_arrays(np.asarray(theta_rad, dtype=float).reshape(-1),
                                              np.asarray(phi_rad, dtype=float).reshape(-1),
                                              np.asarray(length_mm, dtype=float).reshape(-1))
+    return transforms_of_arrays(theta, phi, length)
+
+
+def transforms_of_arrays(theta: FloatArray, phi: FloatArray, length: FloatArray) -> FloatArray:
+    """:func:`segment_transforms` of three float64 arrays of one shape (n,), unchecked (the per-frame path)."""
     n = theta.shape[0]
     sh = np.sin(0.5 * theta)
     v = 2.0 * sh * sh
     s = np.sin(theta)
     small = np.abs(theta) < SMALL_THETA_RAD
-    if small.any():
+    if np.count_nonzero(small):
         safe = np.where(small, 1.0, theta)
         f1s, f2s = _series_factors(theta)
         f1 = np.where(small, f1s, v / safe)
         f2 = np.where(small, f2s, s / safe)
     else:
         f1, f2 = v / theta, s / theta
-    out = np.zeros((n, 4, 4))
+    out = np.empty((n, 4, 4))
     # rows of entries (12, n), written transposed into the poses' [R | p] block in one assignment
     out[:, :3, :] = np.array(_pose_entries(v, 1.0 - v, s, np.cos(phi), np.sin(phi), f1, f2, length)).T.reshape(n, 3, 4)
-    out[:, 3, 3] = 1.0
+    out[:, 3, :] = _BOTTOM_ROW_ARRAY
     return out
 
 

@@ -29,7 +29,7 @@ from circumsense.kinematics.cables import (
     cable_lengths_from_arc,
 )
 from circumsense.kinematics.errors import KinematicsError
-from circumsense.kinematics.pcc import segment_transforms
+from circumsense.kinematics.pcc import transforms_of_arrays
 
 FloatArray = NDArray[np.float64]
 IntpArray = NDArray[np.intp]
@@ -46,6 +46,32 @@ class _Segment:
     sin_alpha: tuple[float, ...]
     paper_form: bool
     chord_disks: int | None
+
+
+@dataclass(frozen=True)
+class _DiskSet:
+    """Disks to pose, resolved once: disk ``i`` lies at fraction ``frac[i]`` of segment ``seg[i]``.
+
+    ``arc_rows`` and ``arc_scale`` pick the arcs the poses need from the segments' (n_segments, 3)
+    arcs in one gather and one product: each disk's own ``(frac θ, φ, frac L)``, then the full arcs of
+    segments ``0 … kmax - 1`` (the bases the disks' segments sit on).
+    """
+
+    seg: IntpArray
+    frac: FloatArray
+    kmax: int
+    arc_rows: IntpArray
+    arc_scale: FloatArray
+
+    @property
+    def n(self) -> int:
+        return int(self.seg.shape[0])
+
+    @classmethod
+    def of(cls, seg: IntpArray, frac: FloatArray, kmax: int) -> _DiskSet:
+        rows = np.concatenate([seg, np.arange(kmax, dtype=np.intp)])
+        f = np.concatenate([frac, np.ones(kmax)])
+        return cls(seg, frac, kmax, rows, np.stack([f, np.ones_like(f), f], axis=1))
 
 
 def _check_segment(i: int, s: SegmentConfig) -> None:
@@ -107,7 +133,7 @@ class Robot:
         self.segments: tuple[SegmentConfig, ...] = tuple(segments)
         self._segs = tuple(built)
         self.n_cables_total = start
-        self._disk_cache: dict[Any, tuple[IntpArray, FloatArray, int]] = {}
+        self._disk_cache: dict[Any, _DiskSet] = {}
 
     @classmethod
     def from_config(cls, config: Config) -> Robot:
@@ -178,7 +204,7 @@ class Robot:
 
     # -- poses ------------------------------------------------------------------------------------------
 
-    def _resolve(self, disks: Sequence[tuple[int, int]]) -> tuple[IntpArray, FloatArray, int]:
+    def _resolve(self, disks: Sequence[tuple[int, int]]) -> _DiskSet:
         """Validate ``(segment, g)`` pairs once; later calls with equal pairs hit a small cache."""
         try:
             key: Any = tuple(disks)
@@ -207,18 +233,22 @@ class Robot:
             raise KinematicsError("disks = []: expected at least one (segment, disk) pair")
         seg = np.array([k for k, _ in pairs], dtype=np.intp)
         frac = np.array([g / self.segments[k].n_disks for k, g in pairs])
-        resolved = (seg, frac, int(seg.max()))
+        resolved = _DiskSet.of(seg, frac, int(seg.max()))
         if key is not None and len(self._disk_cache) < 64:
             self._disk_cache[key] = resolved
         return resolved
 
-    def _poses(self, qs: list[float], seg: IntpArray, frac: FloatArray, kmax: int) -> FloatArray:
-        """World poses at fraction ``frac`` of segment ``seg`` (arrays (n,)); shape (n, 4, 4)."""
-        a = np.array(self._arcs(qs, kmax + 1))
-        local = segment_transforms(frac * a[seg, 0], a[seg, 1], frac * a[seg, 2])
+    def _poses(self, qs: list[float], disks: _DiskSet) -> FloatArray:
+        """World poses of the disks of ``disks``; shape (n, 4, 4)."""
+        a = np.array(self._arcs(qs, disks.kmax + 1))
+        # Each disk's arc, (frac θ, φ, frac L) of its segment's, and the tips of the segments below the
+        # last one (θ, φ, L: a factor 1) in one call: one pass of the pose arithmetic for both.
+        arcs = a[disks.arc_rows] * disks.arc_scale
+        T = transforms_of_arrays(arcs[:, 0], arcs[:, 1], arcs[:, 2])
+        n, kmax, seg = disks.n, disks.kmax, disks.seg
         if kmax == 0:
-            return local
-        tips = segment_transforms(a[:kmax, 0], a[:kmax, 1], a[:kmax, 2])
+            return T
+        local, tips = T[:n], T[n:]
         bases = np.empty((kmax + 1, 4, 4))
         bases[0] = np.eye(4)
         for k in range(kmax):
@@ -244,8 +274,7 @@ class Robot:
         KinematicsError
             Wrong shape or non-finite lengths, or a disk that does not exist.
         """
-        seg, frac, kmax = self._resolve(disks)
-        return self._poses(self._lengths(cable_lengths_mm), seg, frac, kmax)
+        return self._poses(self._lengths(cable_lengths_mm), self._resolve(disks))
 
     def all_disk_poses(self, cable_lengths_mm: ArrayLike) -> FloatArray:
         """World poses of disks 1 … η of every segment, segment by segment, shape (n_disks_total, 4, 4)."""
@@ -267,7 +296,7 @@ class Robot:
         frac1 = np.arange(1, n_per_segment + 1) / n_per_segment
         seg = np.repeat(np.arange(self.n_segments, dtype=np.intp), n_per_segment)
         frac = np.tile(frac1, self.n_segments)
-        poses = self._poses(qs, seg, frac, self.n_segments - 1)
+        poses = self._poses(qs, _DiskSet.of(seg, frac, self.n_segments - 1))
         return np.vstack([np.zeros((1, 3)), poses[:, :3, 3]])
 
     def jacobian_disk_position(self, cable_lengths_mm: ArrayLike, segment: int, disk: int,
@@ -292,12 +321,12 @@ class Robot:
         if not (math.isfinite(eps) and eps > 0):
             raise KinematicsError(f"eps = {eps!r}: expected a finite step > 0 mm")
         q = np.asarray(self._lengths(cable_lengths_mm))
-        seg, frac, kmax = self._resolve([(segment, disk)])
+        disks = self._resolve([(segment, disk)])
         J = np.empty((3, self.n_cables_total))
         for j in range(self.n_cables_total):
             dq = np.zeros_like(q)
             dq[j] = eps
-            p_plus = self._poses((q + dq).tolist(), seg, frac, kmax)[0, :3, 3]
-            p_minus = self._poses((q - dq).tolist(), seg, frac, kmax)[0, :3, 3]
+            p_plus = self._poses((q + dq).tolist(), disks)[0, :3, 3]
+            p_minus = self._poses((q - dq).tolist(), disks)[0, :3, 3]
             J[:, j] = (p_plus - p_minus) / (2.0 * eps)
         return J
