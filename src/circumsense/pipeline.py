@@ -49,14 +49,11 @@ from circumsense.kinematics import Robot
 from circumsense.kinematics.errors import KinematicsError
 from circumsense.mapping import ObstacleMap
 from circumsense.mapping.zones import NEAR_MEDIAN_WINDOW, NEAR_PEAK_MAX_MM, ZoneRule, with_unknown
-from circumsense.messages import BoolArray, FloatArray, LinkStatus, MapUpdate, Ranges, RangeStatus, RawFrame
-from circumsense.ranging import GapInterval, Ranger
+from circumsense.messages import BoolArray, FloatArray, LinkStatus, MapUpdate, Ranges, RawFrame
+from circumsense.ranging import Ranger
 from circumsense.sensing import SensorLayout
 
 log = logging.getLogger("circumsense")
-
-# Plain ints in the per-frame code: an IntEnum member lookup costs more than the comparison.
-_INVALID, _OUT_OF_RANGE = int(RangeStatus.INVALID), int(RangeStatus.OUT_OF_RANGE)
 
 
 def match_calibration(config: Config, calibration: Calibration) -> Calibration:
@@ -159,10 +156,9 @@ class Pipeline:
         self.near = None if same else median_init(config.n_units, NEAR_MEDIAN_WINDOW)
         self.health = HealthMonitor(config, curves)
         self.led_reference = LedReference(config, self.calibration)
-        self.ranger = Ranger(curves, config.ranging.max_distance_mm)
+        self.ranger = Ranger(curves, config.ranging.max_distance_mm, config.tissue.scale_min, config.tissue.scale_max)
         self.zone_rule = ZoneRule(config, curves)
         self.curves = curves
-        self.gap_interval = GapInterval(curves, config.tissue.scale_min, config.tissue.scale_max)
         self.map = ObstacleMap(config)
         self._unhealthy_before = np.zeros(config.n_units, dtype=bool)
         # the cable lengths of the last poses and rays (_rays), and those
@@ -226,14 +222,15 @@ class Pipeline:
         near = fast if self.near is None else median_push(self.near, reading, valid)
         unhealthy = self.health.check(frame.t_s, frame.seq, raw, fast, valid, probe, dark, led)
         T_world_disk, p_world_sensor, o_world_sensor = self._rays(frame.cable_lengths_mm)  # lines 2-4
-        ranges = self._believed(self.ranger.range(frame.t_s, filtered), unhealthy)  # lines 5-11
+        # lines 5-11, and the gap interval of tissue unlike the calibration target; an unhealthy unit's
+        # reading is no evidence: no gap, status invalid (so no obstacle point)
+        ranges, gap_min, gap_max = self.ranger.range_interval(frame.t_s, filtered, unhealthy)
         zones, reasons = self.zone_rule.decide(filtered, fast, ranges.status, unhealthy, self.health.reasons(),
                                                evidence=~self.health.unit_unhealthy, data_gap=self.health.data_gap,
                                                near_counts=near)
         p_obstacle = self.map.observe(frame.t_s, ranges, p_world_sensor, o_world_sensor)  # line 12
         self._forget_recovered(unhealthy)
         self.last_ranges, self.last_fast_counts = ranges, fast
-        gap_min, gap_max = self.gap_interval(np.where(unhealthy, np.nan, filtered))
         gap_min[self.zone_rule.ambiguous] = 0.0  # the near branch: contact cannot be excluded
         update = MapUpdate(
             t_s=frame.t_s, seq=frame.seq, zones=zones, gap_mm=ranges.gap_mm, gap_min_mm=gap_min,
@@ -247,13 +244,6 @@ class Pipeline:
             update = replace(update, compute_s=time.perf_counter() - t0)
         self.map.last = update
         return update
-
-    @staticmethod
-    def _believed(ranges: Ranges, unhealthy: BoolArray) -> Ranges:
-        """An unhealthy unit's reading is no evidence: no gap, status invalid (so no obstacle point)."""
-        return Ranges(t_s=ranges.t_s, filtered_counts=ranges.filtered_counts,
-                      gap_mm=np.where(unhealthy, np.nan, ranges.gap_mm),
-                      status=np.where(unhealthy, _INVALID, ranges.status).astype(np.int8))
 
     def _forget_recovered(self, unhealthy: BoolArray) -> None:
         """A unit back from a fault starts its filter windows afresh: the fault's samples must not vote."""

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from circumsense.calibration.curves import Curves
-from circumsense.messages import FloatArray, Ranges, RangeStatus
+from circumsense.messages import BoolArray, FloatArray, Ranges, RangeStatus
 
 _INVALID, _IN_RANGE = int(RangeStatus.INVALID), int(RangeStatus.IN_RANGE)
 _OUT_OF_RANGE, _CONTACT = int(RangeStatus.OUT_OF_RANGE), int(RangeStatus.CONTACT)
@@ -89,6 +89,8 @@ def gap_interval(curves: Curves, reading: FloatArray, scale_min: float, scale_ma
 class GapInterval:
     """:func:`gap_interval` with the units' constants (zero level, direction, band edges) computed once.
 
+    The arithmetic is :meth:`Ranger.range_interval`'s (one implementation of the band's inverse).
+
     Parameters
     ----------
     curves : Curves
@@ -99,25 +101,13 @@ class GapInterval:
     def __init__(self, curves: Curves, scale_min: float, scale_max: float) -> None:
         self.curves = curves
         self.scale_min, self.scale_max = float(scale_min), float(scale_max)
-        self._floor = light_zero(curves)
-        self._sign = sign = curve_sign(curves)
-        self._near = np.where(curves.rising, curves.v_high, curves.v_low) * sign
-        self._far = np.where(curves.rising, curves.v_low, curves.v_high) * sign
-        self._failed = ~curves.ok
-
-    def _at_scale(self, reading: FloatArray, s: float, beyond_near: float | FloatArray,
-                  beyond_far: float | FloatArray) -> FloatArray:
-        curves = self.curves
-        v = self._floor + (reading - self._floor) / s  # the calibration target's reading of the same gap
-        signed = v * self._sign
-        gap = curves.gap_from_reading(np.clip(v, curves.v_low, curves.v_high))
-        gap = np.where(signed > self._near, beyond_near, np.where(signed < self._far, beyond_far, gap))
-        return np.where(np.isnan(reading) | self._failed, np.nan, gap)
+        self._ranger = Ranger(curves, 0.0, self.scale_min, self.scale_max)
+        self._none = np.zeros(curves.n_units, dtype=bool)
 
     def __call__(self, reading: FloatArray) -> tuple[FloatArray, FloatArray]:
         """``(gap_min_mm, gap_max_mm)`` of filtered readings (n_units,), as :func:`gap_interval`."""
-        return (self._at_scale(reading, self.scale_min, 0.0, self.curves.gap_far_mm),
-                self._at_scale(reading, self.scale_max, self.curves.gap_near_mm, np.inf))
+        _, gap_min, gap_max = self._ranger.range_interval(0.0, reading, self._none)
+        return gap_min, gap_max
 
 
 class Ranger:
@@ -129,6 +119,9 @@ class Ranger:
         One calibrated curve per configured unit, in unit order (``Calibration.curves()``).
     max_distance_mm : float
         ``MAX-DISTANCE`` of Algorithm 1: the gap reported beyond the band.
+    scale_min, scale_max : float
+        ``[tissue]``'s range of ``s`` for the gap interval of :meth:`range_interval` (default 1:
+        the calibration target itself).
 
     Examples
     --------
@@ -146,17 +139,27 @@ class Ranger:
     ['CONTACT']
     """
 
-    def __init__(self, curves: Curves, max_distance_mm: float) -> None:
+    def __init__(self, curves: Curves, max_distance_mm: float, scale_min: float = 1.0,
+                 scale_max: float = 1.0) -> None:
         self.curves = curves
         self.max_distance_mm = float(max_distance_mm)
         self.gap_near_mm = curves.gap_near_mm
         self.gap_far_mm = curves.gap_far_mm
+        n = curves.n_units
         self._failed = ~curves.ok
         sign = curve_sign(curves)
         # "reading * sign > limit * sign": one comparison serves both directions of the curve.
         self._sign = sign
         self._near_limit = np.where(curves.rising, curves.v_high, curves.v_low) * sign
         self._far_limit = np.where(curves.rising, curves.v_low, curves.v_high) * sign
+        self._floor = light_zero(curves)
+        # The three readings of a frame's ranging, one row each: the reading itself (the gap), then the
+        # calibration target's reading of the same gap for the darkest and the brightest tissue (its
+        # interval). Beyond the band's near and far edges each row has its own gap.
+        self._scale = np.array([[float(scale_min)], [float(scale_max)]])
+        self._beyond_near = np.stack([np.zeros(n), np.zeros(n), curves.gap_near_mm])
+        self._beyond_far = np.stack([np.full(n, self.max_distance_mm), curves.gap_far_mm, np.full(n, np.inf)])
+        self._none = np.zeros(n, dtype=bool)
 
     @property
     def n_units(self) -> int:
@@ -177,13 +180,34 @@ class Ranger:
         Ranges
             ``gap_mm`` is 0 for contact, ``max_distance_mm`` out of range, NaN for invalid.
         """
+        return self.range_interval(t_s, filtered_counts, self._none)[0]
+
+    def range_interval(self, t_s: float, filtered_counts: FloatArray, unhealthy: BoolArray
+                       ) -> tuple[Ranges, FloatArray, FloatArray]:
+        """:meth:`range` and the far-branch gap interval (:func:`gap_interval`) of one frame, with the
+        units in ``unhealthy`` believed no more: no gap, no interval, status invalid.
+
+        The three readings go through one clip and one inverse of the curves, shape (3, n_units).
+
+        Returns
+        -------
+        ranges : Ranges
+        gap_min_mm, gap_max_mm : ndarray, shape (n_units,)
+        """
         c = self.curves
-        signed = filtered_counts * self._sign
-        contact = signed > self._near_limit  # NaN compares False: neither contact nor far
+        v = np.empty((3, filtered_counts.shape[0]))
+        v[0] = filtered_counts
+        np.add(self._floor, (filtered_counts - self._floor) / self._scale, out=v[1:])
+        signed = v * self._sign
+        near = signed > self._near_limit  # NaN compares False: neither beyond the near edge nor the far one
         far = signed < self._far_limit
         # Inside the band the inverse is defined; clipping first keeps it warning-free and bounded.
-        gap = c.gap_from_reading(np.clip(filtered_counts, c.v_low, c.v_high))
-        missing = np.isnan(filtered_counts) | self._failed
-        gap = np.where(contact, 0.0, np.where(far, self.max_distance_mm, np.where(missing, np.nan, gap)))
-        status = np.where(missing, _INVALID, np.where(contact, _CONTACT, np.where(far, _OUT_OF_RANGE, _IN_RANGE)))
-        return Ranges(t_s, filtered_counts, gap, status.astype(np.int8))
+        gap = c.gap_from_reading(np.minimum(np.maximum(v, c.v_low), c.v_high))
+        gap = np.where(near, self._beyond_near, np.where(far, self._beyond_far, gap))
+        # no reading, no curve or no belief: NaN (a missing reading is neither beyond the near edge nor the far)
+        missing = np.isnan(filtered_counts) | self._failed | unhealthy
+        gap[:, missing] = np.nan
+        status = near[0].view(np.int8) * np.int8(_CONTACT - _IN_RANGE) + far[0].view(np.int8) * np.int8(
+            _OUT_OF_RANGE - _IN_RANGE) + np.int8(_IN_RANGE)
+        status[missing] = _INVALID
+        return Ranges(t_s, filtered_counts, gap[0], status), gap[1], gap[2]

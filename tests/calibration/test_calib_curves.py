@@ -75,6 +75,20 @@ def test_curves_match_each_units_own_curve(which: str) -> None:
         assert back[j] == pytest.approx(gaps[3, j], abs=1e-9 * (far[j] - near[j]))
 
 
+@pytest.mark.parametrize("which", list(CALIBRATIONS))
+def test_gap_from_reading_of_several_rows_is_each_rows(which: str) -> None:
+    """(k, n_units) readings (the ranging inverts three rows a frame): each row's gaps are that row's own,
+    bit for bit, whichever family each unit has (the mixed calibration: four groups, gathered by column)."""
+    cv = CALIBRATIONS[which].curves()
+    lo, hi = np.where(cv.ok, cv.v_low, 0.0), np.where(cv.ok, cv.v_high, 1.0)
+    rows = lo + np.array([[0.1], [0.5], [0.93]]) * (hi - lo)
+    got = cv.gap_from_reading(rows)
+    assert got.shape == rows.shape
+    for k in range(rows.shape[0]):
+        assert got[k].tobytes() == cv.gap_from_reading(rows[k].copy()).tobytes()
+    assert np.all(np.isnan(got[:, ~cv.ok])) and np.all(np.isfinite(got[:, cv.ok]))
+
+
 def _band_readings(cv: object, u: list[float]) -> np.ndarray:
     lo, hi = cv.v_low, cv.v_high  # type: ignore[attr-defined]
     return np.where(np.isfinite(lo), lo + np.asarray(u) * (hi - lo), 0.0)

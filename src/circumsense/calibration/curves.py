@@ -197,13 +197,13 @@ class Curves:
 
         Parameters
         ----------
-        reading : array_like, shape (n_units,)
-            One reading per unit, inside ``[v_low, v_high]`` (clip first: outside, the result is NaN,
-            for the analytic families with numpy's warning).
+        reading : array_like, shape (n_units,) or (k, n_units)
+            One reading per unit (or k of them), inside ``[v_low, v_high]`` (clip first: outside, the
+            result is NaN, for the analytic families with numpy's warning).
 
         Returns
         -------
-        ndarray, shape (n_units,)
+        ndarray, same shape
             Gap, mm; NaN for failed units.
         """
         v = np.asarray(reading, dtype=np.float64)
@@ -211,7 +211,7 @@ class Curves:
             return self.groups[0].inverse(v)
         out = np.empty(v.shape)
         for grp in self.groups:
-            out[grp.idx] = grp.inverse(v[grp.idx])
+            out[..., grp.idx] = grp.inverse(v[..., grp.idx])
         return out
 
 
