@@ -150,9 +150,9 @@ class HealthMonitor:
         self._n_rings = len(config.rings)
         self._median_frames = config.filter.fast_window + 1
         self._frame = 0
-        self._prev_raw = np.full(n, np.nan)
-        self._prev_conversion = np.full(n, np.nan)
-        self._prev_reference = np.full(n, np.nan)
+        # The last valid raw reading, ADC conversion and probe reference: one array while they are the
+        # same (frames without LED switching), so a frame updates it once (never written in place).
+        self._prev_raw = self._prev_conversion = self._prev_reference = np.full(n, np.nan)
         self._none = np.zeros(n, dtype=bool)
         self._led_bad = self._dark_bad = self._none
         self._last_led: FloatArray | None = None
@@ -176,6 +176,7 @@ class HealthMonitor:
         self._link_pending = ""
         self._reasons: list[str] = [""] * n
         self._has_reason = np.zeros(n, dtype=bool)
+        self._any_reason = False
         self.unhealthy: BoolArray = np.zeros(n, dtype=bool)
         #: The units failing their own checks (``unhealthy`` less the link's verdict), after :meth:`check`.
         self.unit_unhealthy: BoolArray = self.unhealthy
@@ -278,8 +279,14 @@ class HealthMonitor:
         if dark_counts is None:  # with LED switching lit - dark cancels ambient light: no jump to fear
             self._jumps(t_s, step, fast_counts)
         self._prev_raw = np.where(valid, raw_counts, prev)
-        self._prev_conversion = np.where(valid, conversion, self._prev_conversion)
-        self._prev_reference = np.where(valid, reference, self._prev_reference)
+        if conversion is raw_counts and self._prev_conversion is prev:
+            self._prev_conversion = self._prev_raw
+        else:
+            self._prev_conversion = np.where(valid, conversion, self._prev_conversion)
+        if reference is raw_counts and self._prev_reference is prev:
+            self._prev_reference = self._prev_raw
+        else:
+            self._prev_reference = np.where(valid, reference, self._prev_reference)
         # LED switching: an LED that draws no current (or too much) cannot light its unit; a unit that reads
         # bright with its LED off is blinded by ambient light or held by something else.
         self._led_bad = (led_counts < h.led_min_counts) | (led_counts > h.led_max_counts) if led_counts is not None \
@@ -325,14 +332,14 @@ class HealthMonitor:
         a new one needs a step of ``jump_counts`` on enough units of one ring, in one direction."""
         h = self.h
         active = self._jump_active
-        if active.any():
+        if np.count_nonzero(active):
             self._jump_frames[active] += 1
             # The median needs fast_window + 1 frames to show the new level and to drop a short flash.
             settled = self._jump_frames > self._median_frames
             back = settled & (np.abs(fast - self._jump_base) <= 0.5 * h.jump_counts)  # NaN: not back
             expired = (t_s - self._jump_t) > h.jump_hold_s
             active &= ~(back | expired)
-        if not (np.abs(step) >= h.jump_counts).any():  # NaN compares False
+        if not np.count_nonzero(np.abs(step) >= h.jump_counts):  # NaN compares False
             return
         for direction in (step >= h.jump_counts, step <= -h.jump_counts):
             per_ring = np.bincount(self._ring_of_unit, weights=direction, minlength=self._n_rings)
@@ -347,6 +354,9 @@ class HealthMonitor:
                         frame: int) -> None:
         """Reasons in words. ``conversion`` is the ADC's own (lit) reading, ``reference`` the one the
         pull-up probe follows (the dark one with LED switching, else the reading itself)."""
+        n_bad = np.count_nonzero(bad)
+        if not (n_bad or self._any_reason):  # the usual frame: every unit healthy now and before
+            return
         h = self.h
         raw = conversion
         old = self._reasons
@@ -395,6 +405,7 @@ class HealthMonitor:
                 recoveries.setdefault(old[u], []).append(u)
             old[u] = reason
         self._has_reason = bad.copy()
+        self._any_reason = bool(n_bad)
         for reason, units in onsets.items():
             log.warning("%s unknown: %s", unit_list(units), link_reason or reason)
         for reason, units in recoveries.items():

@@ -237,7 +237,7 @@ class Pipeline:
             gap_max_mm=gap_max, status=ranges.status, filtered_counts=filtered,
             p_world_sensor_mm=p_world_sensor, o_world_sensor=o_world_sensor, p_world_obstacle_mm=p_obstacle,
             T_world_disk=T_world_disk, reasons=reasons, compute_s=time.perf_counter() - t0)
-        if led_bad.any():
+        if np.count_nonzero(led_bad):
             # After the zone rule, which keeps following the readings (its near-field evidence among them):
             # a unit not yet identified, not the one calibrated, or drifted too far is unknown whatever it reads.
             update = with_unknown(update, led_bad, self.led_reference.reasons())
@@ -248,7 +248,7 @@ class Pipeline:
     def _forget_recovered(self, unhealthy: BoolArray) -> None:
         """A unit back from a fault starts its filter windows afresh: the fault's samples must not vote."""
         recovered = self._unhealthy_before & ~unhealthy
-        if recovered.any():
+        if np.count_nonzero(recovered):
             self.filter.reset_channels(recovered)
             median_reset_channels(self.fast, recovered)
             if self.near is not None:

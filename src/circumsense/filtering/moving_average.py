@@ -149,6 +149,10 @@ def ma_push(state: MovingAverageState, x: FloatArray, valid: BoolArray) -> Float
     if state.count_min < state.window:  # warm-up: some window is not full yet
         state.count = np.where(valid, np.minimum(state.count + 1, state.window), state.count)
         state.count_min = int(state.count.min())
-    y = np.divide(state.total, np.maximum(state.count, 1))  # a channel with no sample yet is NaN below
-    y[~valid | (state.count == 0)] = np.nan
+    if state.count_min:  # every window holds a sample
+        y = np.divide(state.total, state.count)
+        y[~valid] = np.nan
+    else:
+        y = np.divide(state.total, np.maximum(state.count, 1))  # a channel with no sample yet is NaN below
+        y[~valid | (state.count == 0)] = np.nan
     return y

@@ -223,7 +223,9 @@ def tukey_push(state: TukeyState, x: FloatArray, valid: BoolArray) -> tuple[Floa
     median, mid, k_iqr, half_iqr = stats.T
     # x < Q1 - k·max(IQR, floor)  or  x > Q3 + k·max(IQR, floor), written around the fences' midpoint
     threshold = np.maximum(k_iqr, state.k * state.iqr_floor) + half_iqr
-    rejected = valid & (np.abs(x - mid) > threshold) & (state.count >= MIN_SAMPLES_FOR_FENCES)
+    rejected = valid & (np.abs(x - mid) > threshold)
+    if not state.all_full:  # full windows hold enough samples for fences
+        rejected &= state.count >= MIN_SAMPLES_FOR_FENCES
     replacement = median if state.replacement == "median" else state.last
     y = np.where(rejected, replacement, x)
     y[~valid] = np.nan

@@ -41,8 +41,8 @@ def push(buffer: FloatArray, head: int, x: FloatArray, valid: BoolArray) -> int:
     >>> b.tolist(), h
     ([[1.0, 0.0, 0.0], [0.0, 0.0, 0.0]], 1)
     """
-    missing = ~valid
-    if missing.any():  # rare: most frames have every sample
+    if np.count_nonzero(valid) < valid.shape[0]:  # rare: most frames have every sample
+        missing = ~valid
         buffer[missing] = np.roll(buffer[missing], 1, axis=1)
         buffer[valid, head] = x[valid]
     else:
