@@ -22,9 +22,10 @@ is written as ``null`` and ``±inf`` as the strings ``"inf"``/``"-inf"``.
 Crash safety. Chunks are small (``chunk_size``, 64 KiB) and the writer
 flushes the chunk in progress at least every ``flush_interval_s`` (0.5 s) of
 host time, so a process killed with ``kill -9`` leaves a file readable up to
-its last flushed chunk. :class:`RecordingReader` reads records in order with
-mcap's non-seeking :class:`mcap.stream_reader.StreamReader` and stops cleanly
-at a truncated record or a missing footer (``truncated`` tells which).
+its last flushed chunk. :class:`RecordingReader` reads records in order, front
+to back (:func:`read_records`: the records mcap's non-seeking
+:class:`mcap.stream_reader.StreamReader` gives, without reading the indexes), and
+stops cleanly at a truncated record or a missing footer (``truncated`` tells which).
 """
 
 from __future__ import annotations
