@@ -22,32 +22,27 @@ is written as ``null`` and ``±inf`` as the strings ``"inf"``/``"-inf"``.
 Crash safety. Chunks are small (``chunk_size``, 64 KiB) and the writer
 flushes the chunk in progress at least every ``flush_interval_s`` (0.5 s) of
 host time, so a process killed with ``kill -9`` leaves a file readable up to
-its last flushed chunk. :class:`RecordingReader` reads records in order, front
-to back (:func:`read_records`: the records mcap's non-seeking
-:class:`mcap.stream_reader.StreamReader` gives, without reading the indexes), and
-stops cleanly at a truncated record or a missing footer (``truncated`` tells which).
+its last flushed chunk. :class:`RecordingReader` reads records in order with
+mcap's non-seeking :class:`mcap.stream_reader.StreamReader` and stops cleanly
+at a truncated record or a missing footer (``truncated`` tells which).
 """
 
 from __future__ import annotations
 
 import collections
 import dataclasses
-import io
 import json
 import logging
 import math
-import struct
 import time
 from collections.abc import Collection, Iterable, Iterator
 from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
-from mcap.data_stream import ReadDataStream
-from mcap.exceptions import EndOfFile, McapError
-from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, Footer, McapRecord, Message, Schema
-from mcap.stream_reader import StreamReader, get_chunk_data_stream, read_magic
+from mcap.exceptions import McapError
+from mcap.records import Channel, Message, Schema
+from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 from circumsense import __version__
@@ -810,7 +805,7 @@ class RecordingReader:
         footer_seen = False
         with f:
             try:
-                for record in read_records(f, wanted):
+                for record in StreamReader(f, skip_magic=False).records:
                     if isinstance(record, Channel):
                         channels[record.id] = record.topic
                         if record.message_encoding == "json":
@@ -858,105 +853,6 @@ class RecordingReader:
         """Every recorded link report, in order (none in a recording made before the channel existed)."""
         for d in self.messages("link"):
             yield link_report_from_dict(d)
-
-
-_RECORD_HEAD = struct.Struct("<BQ")  # opcode, length
-_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
-MCAP_MAGIC_SIZE = 8
-
-
-def _stream(body: bytes) -> ReadDataStream:
-    return ReadDataStream(io.BytesIO(body))
-
-
-# plain ints: an IntEnum member lookup per record costs more than the comparison
-_OP_MESSAGE, _OP_CHANNEL, _OP_SCHEMA = int(Opcode.MESSAGE), int(Opcode.CHANNEL), int(Opcode.SCHEMA)
-_OP_CHUNK, _OP_FOOTER = int(Opcode.CHUNK), int(Opcode.FOOTER)
-
-
-def _record(opcode: int, body: bytes, out: list[McapRecord], keep: dict[int, bool] | None,
-            topics: Collection[str] | None) -> None:
-    """Append the record ``opcode, body`` to ``out``: channels, schemas and messages (not those of channels
-    ``keep`` says False for), and a chunk's own records; any other record is skipped unread."""
-    if opcode == _OP_MESSAGE:
-        if len(body) < _MESSAGE_HEAD.size:
-            raise EndOfFile()
-        channel_id, sequence, log_time, publish_time = _MESSAGE_HEAD.unpack_from(body)
-        if keep is None or keep.get(channel_id, False):
-            out.append(Message(channel_id=channel_id, log_time=log_time, data=body[_MESSAGE_HEAD.size:],
-                               publish_time=publish_time, sequence=sequence))
-    elif opcode == _OP_CHANNEL:
-        channel = Channel.read(_stream(body))
-        if keep is not None:
-            keep[channel.id] = topics is None or channel.topic in topics
-        out.append(channel)
-    elif opcode == _OP_SCHEMA:
-        out.append(Schema.read(_stream(body)))
-    elif opcode == _OP_CHUNK:
-        chunk_stream, size = get_chunk_data_stream(Chunk.read(_stream(body)))
-        data = chunk_stream.read(size) if size else b""
-        pos = 0
-        while pos < size:  # a chunk holds channels, schemas and messages (no chunk, no footer)
-            if pos + _RECORD_HEAD.size > size:
-                raise EndOfFile()
-            inner, length = _RECORD_HEAD.unpack_from(data, pos)
-            pos += _RECORD_HEAD.size
-            if pos + length > size:
-                raise EndOfFile()
-            if inner != _OP_CHUNK:
-                _record(inner, data[pos:pos + length], out, keep, topics)
-            pos += length
-
-
-def read_records(f: IO[bytes], topics: Collection[str] | None = None, block_size: int = 1 << 20
-                 ) -> Iterator[McapRecord]:
-    """The records of an mcap file in order, as mcap's ``StreamReader(f).records`` gives them for a replay:
-    channels, schemas and messages, those inside chunks in their place, and the footer last (message
-    indexes, statistics and the summary are skipped unread: a replay reads none of them). With
-    ``topics``, only the messages of channels of those topics (whose channel came first) are read.
-
-    mcap's reader reads every field of every record through a stream object (about 14 calls per
-    message, and as many for each entry of the message indexes after each chunk): most of a replay's
-    reading time. This reads the file in blocks, finds the records by their lengths and reads a
-    message's header with one ``struct`` call; chunks are decompressed by mcap
-    (``get_chunk_data_stream``) and the other records read by mcap's own record classes. A chunk's
-    records are read whole before any is handed out, so a damaged chunk yields none of them, as with mcap.
-
-    Raises
-    ------
-    mcap.exceptions.InvalidMagic
-        Not an mcap file, or no magic after the footer.
-    mcap.exceptions.EndOfFile
-        The file ends inside a record (a recording cut short).
-    """
-    read_magic(ReadDataStream(f))
-    keep: dict[int, bool] | None = None if topics is None else {}
-    buf, pos = b"", 0
-    out: list[McapRecord] = []
-    while True:
-        size = len(buf)
-        # the next whole record in the buffer, or (at its end) how many bytes it needs
-        if pos + _RECORD_HEAD.size <= size:
-            opcode, length = _RECORD_HEAD.unpack_from(buf, pos)
-            end = pos + _RECORD_HEAD.size + length
-            if end <= size:
-                body = buf[pos + _RECORD_HEAD.size:end]
-                pos = end
-                if opcode == _OP_FOOTER:
-                    yield Footer.read(_stream(body))
-                    read_magic(ReadDataStream(io.BytesIO(buf[pos:] + f.read(MCAP_MAGIC_SIZE))))
-                    return
-                _record(opcode, body, out, keep, topics)
-                yield from out
-                out.clear()
-                continue
-            need = end - pos
-        else:
-            need = _RECORD_HEAD.size
-        more = f.read(max(block_size, need - (size - pos)))
-        if not more:
-            raise EndOfFile()
-        buf, pos = buf[pos:] + more, 0
 
 
 class RecordingStream:
