@@ -39,6 +39,7 @@ import numpy as np
 
 from circumsense.calibration.curves import Curves
 from circumsense.config import Config
+from circumsense.mapping import zone_kernel
 from circumsense.messages import BoolArray, FloatArray, IntArray, MapUpdate, RangeStatus, Zone
 from circumsense.ranging import curve_sign, light_zero, reading_at_or_nearer
 
@@ -197,6 +198,7 @@ class ZoneRule:
         self.near_proof = floor + NEAR_PROOF_MARGIN * floor_scale * (contact - floor)
         self._near_fall = NEAR_FALL_FRAC * np.abs(peak - floor)
         n = curves.n_units
+        self.cfg_n_units = n
         self._far_known = np.zeros(n, dtype=bool)  # evidence that the unit is on the far branch
         self._latched = np.zeros(n, dtype=bool)  # the reading fell back after reaching the darkest tissue's peak
         self._top = np.full(n, -np.inf)  # the highest signed reading since it reached that peak
@@ -226,6 +228,7 @@ class ZoneRule:
         self._reasons: tuple[str, ...] = ()
         self.zone: IntArray = np.zeros(n, dtype=np.int8)
         self.ambiguous: BoolArray = np.zeros(n, dtype=bool)  #: units whose reading may be on the near branch
+        zone_kernel.compile_kernel()  # now (or the cached machine code loaded), not at the first frame
 
     @staticmethod
     def _severity(signed: FloatArray, thr_w: FloatArray, thr_i: FloatArray) -> IntArray:
@@ -277,6 +280,26 @@ class ZoneRule:
             Per unit, why it has its zone. :attr:`ambiguous` says which units' readings may be on
             the near branch this frame (their gap cannot be bounded away from contact).
         """
+        if data_gap:
+            self._top[:] = -np.inf
+            self._latched[:] = self._far_known[:] = False
+        kernel = zone_kernel.KERNEL
+        if kernel is not None:  # the same rule compiled, unit by unit (circumsense.mapping.zone_kernel)
+            zone = np.empty(self.cfg_n_units, dtype=np.int8)
+            ambiguous = np.empty(self.cfg_n_units, dtype=bool)
+            code = np.empty(self.cfg_n_units, dtype=np.intp)
+            # contiguous inputs: the compiled code has one version, for contiguous arrays (the fast
+            # path's median is a column of its sorted window)
+            kernel(np.ascontiguousarray(filtered_counts), np.ascontiguousarray(fast_counts),
+                   np.ascontiguousarray(filtered_counts if near_counts is None else near_counts),
+                   near_counts is not None, np.ascontiguousarray(status), np.ascontiguousarray(unhealthy),
+                   np.ascontiguousarray(unhealthy if evidence is None else evidence), evidence is not None,
+                   self.sign, self._no_band_status, self._thr, self.near_proof, self.near_cross, self._near_fall,
+                   self.near_possible, self._uncalibrated, self._evidence_hold_frames, self.cfg.release_samples,
+                   _ZONE_BY_HELD, _REASON_OF_CAUSE, self._no_data_run, self._top, self._latched, self._far_known,
+                   self._held, self._release_run, zone, ambiguous, code)
+            self.zone, self.ambiguous = zone, ambiguous
+            return zone, self._reason_texts(code, unhealthy, health_reasons)
         invalid = status == _INVALID
         no_band = status == self._no_band_status  # out of range where the band ends before the warning distance
         unknown = invalid | no_band | unhealthy
@@ -285,9 +308,6 @@ class ZoneRule:
         # The near branch: evidence of the far side is a reading below any tissue's contact reading. A
         # reading that reached the darkest tissue's peak and then falls back may come from tissue past
         # its peak (or moving away: it cannot tell); a gap in the data (or a fault) loses the evidence.
-        if data_gap:
-            self._top[:] = -np.inf
-            self._latched[:] = self._far_known[:] = False
         no_data = unknown if evidence is None else ~evidence | invalid
         self._no_data_run = (self._no_data_run + 1) * no_data
         lost = no_data & (self._no_data_run > self._evidence_hold_frames)
@@ -329,7 +349,7 @@ class ZoneRule:
         code = _REASON_OF_CAUSE[causes.argmax(axis=0)]
         return zone, self._reason_texts(code, unhealthy, health_reasons)
 
-    def _reason_texts(self, code: IntArray, unhealthy: BoolArray, health_reasons: list[str]) -> tuple[str, ...]:
+    def _reason_texts(self, code: np.ndarray, unhealthy: BoolArray, health_reasons: list[str]) -> tuple[str, ...]:
         """The texts of the reason codes, the health checks' own where they decided.
 
         Without a health reason the texts follow from the codes alone, which seldom change between
