@@ -70,9 +70,11 @@ from __future__ import annotations
 
 import logging
 import math
+from typing import Any
 
 import numpy as np
 
+from circumsense import health_kernel
 from circumsense.calibration.curves import Curves
 from circumsense.config import Config
 from circumsense.messages import BoolArray, FloatArray, LinkStatus
@@ -182,6 +184,17 @@ class HealthMonitor:
         self.unit_unhealthy: BoolArray = self.unhealthy
         #: Frames were lost (or the sequence went back) just before the last frame checked.
         self.data_gap = False
+        # the compiled checks' constants, in health_kernel.health_step's order, and its scratch counts per ring
+        self._kernel_constants = (
+            float(h.rail_low_counts), float(h.rail_high_counts), int(h.rail_samples), int(h.rail_high_samples),
+            int(h.stuck_samples), float(h.probe_max_counts), float(h.probe_silent_counts), (1 << h.probe_window) - 1,
+            int(h.probe_frames), float(h.probe_open_frac), _POPCOUNT, self._band_mid, self._band_half,
+            float(h.jump_counts), float(h.jump_hold_s), int(self._median_frames), self._ring_of_unit,
+            np.asarray(self._jump_need, dtype=np.int64))
+        self._up_count = np.zeros(self._n_rings, dtype=np.int64)
+        self._down_count = np.zeros(self._n_rings, dtype=np.int64)
+        if health_kernel.KERNEL is not None:
+            health_kernel.compile_kernel(self)
 
     # --- link ---------------------------------------------------------------------------------------
     def set_link_health(self, link: LinkStatus | None) -> None:
@@ -264,6 +277,54 @@ class HealthMonitor:
         frame = self._frame
         conversion = raw_counts if dark_counts is None else raw_counts + dark_counts  # the ADC's own (lit)
         reference = raw_counts if dark_counts is None else dark_counts  # what the pull-up probe shifts
+        # LED switching: an LED that draws no current (or too much) cannot light its unit; a unit that reads
+        # bright with its LED off is blinded by ambient light or held by something else.
+        self._led_bad = (led_counts < h.led_min_counts) | (led_counts > h.led_max_counts) if led_counts is not None \
+            else self._none
+        self._dark_bad = dark_counts >= h.dark_max_counts if dark_counts is not None else self._none
+        self._last_led, self._last_dark = led_counts, dark_counts
+        kernel = health_kernel.KERNEL
+        if kernel is not None:  # the same checks compiled, unit by unit (circumsense.health_kernel)
+            bad, rail, repeated, band = self._checks_compiled(kernel, t_s, frame, raw_counts, fast_counts, valid,
+                                                              conversion, reference, probe_counts, dark_counts)
+        else:
+            bad, rail, repeated, band = self._checks(t_s, frame, raw_counts, fast_counts, valid, conversion,
+                                                     reference, probe_counts, dark_counts)
+        self.unit_unhealthy = bad  # the units' own checks, without the link's verdict
+        if link_reason:
+            bad = np.ones(self.n_units, dtype=bool)
+        self._update_reasons(bad, rail, repeated, band, link_reason, conversion, reference, fast_counts, frame)
+        self.unhealthy = bad
+        return bad
+
+    def _checks_compiled(self, kernel: Any, t_s: float, frame: int, raw_counts: FloatArray, fast_counts: FloatArray,
+                         valid: BoolArray, conversion: FloatArray, reference: FloatArray,
+                         probe_counts: FloatArray | None, dark_counts: FloatArray | None
+                         ) -> tuple[BoolArray, BoolArray, BoolArray, BoolArray]:
+        """:meth:`_checks` by :data:`circumsense.health_kernel.KERNEL` (the state arrays updated in place)."""
+        n = self.n_units
+        if self._prev_conversion is self._prev_raw:  # three arrays from here: the kernel writes each
+            self._prev_conversion = self._prev_raw.copy()
+        if self._prev_reference is self._prev_raw or self._prev_reference is self._prev_conversion:
+            self._prev_reference = self._prev_raw.copy()
+        if probe_counts is not None:
+            self._last_probe = probe_counts
+        bad, rail, repeated, band = (np.empty(n, dtype=bool) for _ in range(4))
+        extra = self._led_bad | self._dark_bad  # the LED and dark checks (v3 frames), numpy's
+        c = np.ascontiguousarray
+        kernel(c(raw_counts), c(fast_counts), c(valid), c(conversion), c(reference),
+               c(raw_counts if probe_counts is None else probe_counts), probe_counts is not None, dark_counts is None,
+               float(t_s), frame, extra, *self._kernel_constants, self._up_count, self._down_count,
+               self._prev_raw, self._prev_conversion, self._prev_reference, self._last_change, self._rail_run,
+               self._rail_high, self._probe_hist, self._probe_frozen, self._probe_open, self._probe_bad,
+               self._jump_active, self._jump_base, self._jump_t, self._jump_frames, bad, rail, repeated, band)
+        return bad, rail, repeated, band
+
+    def _checks(self, t_s: float, frame: int, raw_counts: FloatArray, fast_counts: FloatArray, valid: BoolArray,
+                conversion: FloatArray, reference: FloatArray, probe_counts: FloatArray | None,
+                dark_counts: FloatArray | None) -> tuple[BoolArray, BoolArray, BoolArray, BoolArray]:
+        """The per-unit checks of one frame: (unhealthy before the link's verdict, rail, repeated, band)."""
+        h = self.h
         prev = self._prev_raw
         step = raw_counts - prev  # NaN where either sample is missing
         self._last_change[np.abs(conversion - self._prev_conversion) > 0.0] = frame  # NaN compares False
@@ -287,21 +348,10 @@ class HealthMonitor:
             self._prev_reference = self._prev_raw
         else:
             self._prev_reference = np.where(valid, reference, self._prev_reference)
-        # LED switching: an LED that draws no current (or too much) cannot light its unit; a unit that reads
-        # bright with its LED off is blinded by ambient light or held by something else.
-        self._led_bad = (led_counts < h.led_min_counts) | (led_counts > h.led_max_counts) if led_counts is not None \
-            else self._none
-        self._dark_bad = dark_counts >= h.dark_max_counts if dark_counts is not None else self._none
-        self._last_led, self._last_dark = led_counts, dark_counts
         rail = (self._rail_run >= h.rail_samples) | (self._rail_high & (self._rail_run >= h.rail_high_samples))
         repeated = (frame - self._last_change) >= h.stuck_samples - 1
         bad = rail | repeated | self._probe_bad | band | self._jump_active | self._led_bad | self._dark_bad
-        self.unit_unhealthy = bad  # the units' own checks, without the link's verdict
-        if link_reason:
-            bad = np.ones(self.n_units, dtype=bool)
-        self._update_reasons(bad, rail, repeated, band, link_reason, conversion, reference, fast_counts, frame)
-        self.unhealthy = bad
-        return bad
+        return bad, rail, repeated, band
 
     def _probe(self, raw: FloatArray, probe: FloatArray, prev: FloatArray, conversion: FloatArray,
                prev_conversion: FloatArray) -> None:

@@ -123,19 +123,21 @@ def zone_step(filtered: Any, fast: Any, near_in: Any, has_near: bool, status: An
         code[u] = reason_of_cause[cause]
 
 
-def _compile() -> Callable[..., None] | None:
+def jit(fn: Callable[..., None]) -> Callable[..., None] | None:
+    """``fn`` compiled by numba (machine code cached on disk), or None: no numba, or ``CIRCUMSENSE_NO_COMPILE``
+    set to anything but "" or "0"."""
     if os.environ.get("CIRCUMSENSE_NO_COMPILE", "") not in ("", "0"):
         return None
     try:
         import numba
     except ImportError:
         return None
-    compiled: Callable[..., None] = numba.njit(cache=True, nogil=True)(zone_step)
+    compiled: Callable[..., None] = numba.njit(cache=True, nogil=True)(fn)
     return compiled
 
 
 #: :func:`zone_step` compiled, or None (no numba, or ``CIRCUMSENSE_NO_COMPILE`` set): the numpy code runs.
-KERNEL = _compile()
+KERNEL = jit(zone_step)
 _compiled = False
 
 
