@@ -309,7 +309,7 @@ class HealthMonitor:
             self._prev_reference = self._prev_raw.copy()
         if probe_counts is not None:
             self._last_probe = probe_counts
-        bad, rail, repeated, band = (np.empty(n, dtype=bool) for _ in range(4))
+        bad, rail, repeated, band = np.empty((4, n), dtype=bool)  # rows: contiguous, each its own verdict
         extra = self._led_bad | self._dark_bad  # the LED and dark checks (v3 frames), numpy's
         c = np.ascontiguousarray
         kernel(c(raw_counts), c(fast_counts), c(valid), c(conversion), c(reference),

@@ -213,8 +213,9 @@ class Pipeline:
         t0 = time.perf_counter()
         raw = self._units(frame.readings_counts)
         valid = np.isfinite(raw)
-        probe, dark, led = (None if a is None else self._units(a)
-                            for a in (frame.probe_counts, frame.dark_counts, frame.led_counts))
+        probe = None if frame.probe_counts is None else self._units(frame.probe_counts)
+        dark = None if frame.dark_counts is None else self._units(frame.dark_counts)
+        led = None if frame.led_counts is None else self._units(frame.led_counts)
         led_bad = self.led_reference.step(led)  # the LED's identity and drift (protocol v3)
         reading = raw if led is None else raw * self.led_reference.scale
         filtered = self.filter.push(reading, valid)  # line 1: the smoothed reading ...

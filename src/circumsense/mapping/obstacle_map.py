@@ -25,6 +25,9 @@ from circumsense.messages import FloatArray, IntArray, MapUpdate, Ranges, RangeS
 
 # Plain ints in the per-frame code: an IntEnum member lookup costs more than the comparison.
 _INVALID, _IN_RANGE, _CONTACT = int(RangeStatus.INVALID), int(RangeStatus.IN_RANGE), int(RangeStatus.CONTACT)
+#: Per status: the unit saw a surface (in range or in contact), so its ray places an obstacle point.
+_SEEN = np.zeros(max(int(s) for s in RangeStatus) + 1, dtype=bool)
+_SEEN[[_IN_RANGE, _CONTACT]] = True
 
 
 def _gap_max(ranges: Ranges) -> FloatArray:
@@ -81,7 +84,7 @@ class ObstacleMap:
         """
         status = ranges.status
         self.last_valid_t_s[status != _INVALID] = t_s
-        seen = (status == _IN_RANGE) | (status == _CONTACT)
+        seen = _SEEN[status]
         p_obstacle = np.where(seen[:, None], p_world_sensor_mm + ranges.gap_mm[:, None] * o_world_sensor, np.nan)
         # Every unit takes a slot each frame (NaN where it saw nothing): a fixed-size write, no indexing.
         self._remember(t_s, p_obstacle, ranges.gap_mm)
