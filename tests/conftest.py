@@ -19,6 +19,12 @@ settings.register_profile(
 settings.register_profile("dev", deadline=None, max_examples=50)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "deterministic"))
 
+# The compiled zone rule and health checks (numba, in the test extra) are tested against their numpy code
+# stage by stage (tests/mapping/test_zone_kernel.py, tests/health/test_health_kernel.py) and end to end
+# (tests/pipeline/test_differential.py); elsewhere the numpy code runs, so that no test process (the
+# CLI's among them) pays numba's start-up (~1 s). CIRCUMSENSE_NO_COMPILE=0 runs every test compiled.
+os.environ.setdefault("CIRCUMSENSE_NO_COMPILE", "1")
+
 # tests/support holds helpers shared across test folders: importable as ``support.<module>``.
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 

@@ -193,8 +193,8 @@ class HealthMonitor:
             np.asarray(self._jump_need, dtype=np.int64))
         self._up_count = np.zeros(self._n_rings, dtype=np.int64)
         self._down_count = np.zeros(self._n_rings, dtype=np.int64)
-        if health_kernel.KERNEL is not None:
-            health_kernel.compile_kernel(self)
+        if self.enabled:
+            health_kernel.compile_kernel(self)  # now (or the cached machine code loaded), not at the first frame
 
     # --- link ---------------------------------------------------------------------------------------
     def set_link_health(self, link: LinkStatus | None) -> None:

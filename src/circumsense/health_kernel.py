@@ -15,11 +15,12 @@ Without numba (or with ``CIRCUMSENSE_NO_COMPILE=1``) :data:`KERNEL` is None and 
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
-from circumsense.mapping.zone_kernel import jit
+from circumsense.mapping.zone_kernel import compile_disabled, jit
 
 log = logging.getLogger("circumsense")
 
@@ -113,28 +114,38 @@ def health_step(raw: Any, fast: Any, valid: Any, conversion: Any, reference: Any
         bad[u] = rl or rp or probe_bad[u] or band[u] or jump_active[u] or extra_bad[u]
 
 
-#: :func:`health_step` compiled, or None: the numpy code runs.
-KERNEL = jit(health_step)
-_compiled = False
+#: :func:`health_step` compiled, once :func:`compile_kernel` has run (a ``HealthMonitor`` runs it); None
+#: before and without numba: the numpy code runs.
+KERNEL: Callable[..., None] | None = None
+_resolved = False
 
 
-def compile_kernel(monitor: Any) -> None:
-    """Compile :data:`KERNEL` for the argument types ``monitor`` (a
-    :class:`~circumsense.health.HealthMonitor`) passes, on scratch copies of its state (once a process;
-    the machine code is cached on disk), so that no frame waits for it. Should numba fail, the numpy
-    code runs, with a warning saying why."""
-    global KERNEL, _compiled
-    if KERNEL is None or _compiled:
-        return
+def build(monitor: Any) -> Callable[..., None] | None:
+    """:func:`health_step` compiled for the argument types ``monitor`` (a
+    :class:`~circumsense.health.HealthMonitor`) passes, tried on scratch copies of its state (the machine
+    code is cached on disk), whatever ``CIRCUMSENSE_NO_COMPILE`` says; None without numba, or should it
+    fail, with a warning saying why."""
+    kernel = jit(health_step)
+    if kernel is None:
+        return None
     n = monitor.n_units
     f, b = np.full(n, np.nan), np.zeros(n, dtype=bool)
     i64 = np.zeros(n, dtype=np.int64)
     try:
-        KERNEL(f, f, b, f, f, f, True, True, 0.0, 1, b, *monitor._kernel_constants, monitor._up_count.copy(),
+        kernel(f, f, b, f, f, f, True, True, 0.0, 1, b, *monitor._kernel_constants, monitor._up_count.copy(),
                monitor._down_count.copy(), f.copy(), f.copy(), f.copy(), i64.copy(), i64.copy(), b.copy(), i64.copy(),
                b.copy(), b.copy(), b.copy(), b.copy(), f.copy(), f.copy(), i64.copy(), b.copy(), b.copy(), b.copy(),
                b.copy())
     except Exception as exc:  # numba's errors have no common base; any of them leaves the numpy code
         log.warning("the compiled health checks are off (numba: %s); the numpy code runs", exc)
-        KERNEL = None
-    _compiled = True
+        return None
+    return kernel
+
+
+def compile_kernel(monitor: Any) -> None:
+    """Set :data:`KERNEL` (once a process: a ``HealthMonitor`` calls this when built): :func:`build`'s,
+    unless ``CIRCUMSENSE_NO_COMPILE`` is set."""
+    global KERNEL, _resolved
+    if not _resolved:
+        _resolved = True
+        KERNEL = None if compile_disabled() else build(monitor)

@@ -56,7 +56,6 @@ def _frames(n_units: int, n_frames: int, seed: int, probe: bool, leds: bool):  #
         yield 0.01 * i, seq, raw, p, dark, led
 
 
-@pytest.mark.skipif(health_kernel.KERNEL is None, reason="the compiled kernel is off (CIRCUMSENSE_NO_COMPILE)")
 @pytest.mark.parametrize(("probe", "leds"), [(True, False), (False, False), (True, True)])
 def test_compiled_checks_are_the_numpy_checks(monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture,
                                               probe: bool, leds: bool) -> None:
@@ -66,6 +65,8 @@ def test_compiled_checks_are_the_numpy_checks(monkeypatch: pytest.MonkeyPatch, c
     config = size_config(64)
     curves = synthetic_calibration(config).curves()
     compiled, plain = HealthMonitor(config, curves), HealthMonitor(config, curves)
+    kernel = health_kernel.build(compiled)
+    assert kernel is not None, "numba is installed but the health checks did not compile"
     n = config.n_units
     kinds = set()
     fast = np.full(n, np.nan)
@@ -74,7 +75,9 @@ def test_compiled_checks_are_the_numpy_checks(monkeypatch: pytest.MonkeyPatch, c
         reading = raw if dark is None else raw - dark
         valid = np.isfinite(reading)
         fast = np.where(valid, reading, fast)[:, None].repeat(2, axis=1)[:, 0]  # a strided column, as the median's
-        b1 = compiled.check(t, seq, reading, fast, valid, p, dark, led)
+        with monkeypatch.context() as m:
+            m.setattr(health_kernel, "KERNEL", kernel)
+            b1 = compiled.check(t, seq, reading, fast, valid, p, dark, led)
         with monkeypatch.context() as m:
             m.setattr(health_kernel, "KERNEL", None)
             b2 = plain.check(t, seq, reading, fast, valid, p, dark, led)

@@ -58,7 +58,6 @@ def _stream(rule: ZoneRule, n_units: int, n_frames: int, seed: int):  # type: ig
         yield filtered, fast, status, unhealthy, reasons, evidence, bool(rng.random() < 0.01), near
 
 
-@pytest.mark.skipif(zone_kernel.KERNEL is None, reason="the compiled kernel is off (CIRCUMSENSE_NO_COMPILE)")
 @pytest.mark.parametrize(("n_units", "release", "tissue"), [
     (4, 3, TissueConfig()), (7, 1, TissueConfig(max_tilt_deg=0.0)), (24, 5, TissueConfig(reflectance_min_rel=0.5))])
 def test_compiled_rule_is_the_numpy_rule(monkeypatch: pytest.MonkeyPatch, n_units: int, release: int,
@@ -68,11 +67,15 @@ def test_compiled_rule_is_the_numpy_rule(monkeypatch: pytest.MonkeyPatch, n_unit
     config = dataclasses.replace(rule_config(ZoneConfig(release_samples=release), tissue, n_units=n_units),
                                  rate_hz=200.0)
     curves = _curves(n_units)
+    kernel = zone_kernel.build()
+    assert kernel is not None, "numba is installed but the zone rule did not compile"
     compiled, plain = ZoneRule(config, curves), ZoneRule(config, curves)
     seen = set()
     for i, (filtered, fast, status, unhealthy, reasons, evidence, gap, near) in enumerate(
             _stream(compiled, n_units, 3000, seed=n_units)):
-        z1, r1 = compiled.decide(filtered, fast, status, unhealthy, reasons, evidence, gap, near)
+        with monkeypatch.context() as m:
+            m.setattr(zone_kernel, "KERNEL", kernel)
+            z1, r1 = compiled.decide(filtered, fast, status, unhealthy, reasons, evidence, gap, near)
         with monkeypatch.context() as m:
             m.setattr(zone_kernel, "KERNEL", None)
             z2, r2 = plain.decide(filtered, fast, status, unhealthy, reasons, evidence, gap, near)

@@ -123,11 +123,13 @@ def zone_step(filtered: Any, fast: Any, near_in: Any, has_near: bool, status: An
         code[u] = reason_of_cause[cause]
 
 
+def compile_disabled() -> bool:
+    """``CIRCUMSENSE_NO_COMPILE`` is set (to anything but "" or "0"): the numpy code runs."""
+    return os.environ.get("CIRCUMSENSE_NO_COMPILE", "") not in ("", "0")
+
+
 def jit(fn: Callable[..., None]) -> Callable[..., None] | None:
-    """``fn`` compiled by numba (machine code cached on disk), or None: no numba, or ``CIRCUMSENSE_NO_COMPILE``
-    set to anything but "" or "0"."""
-    if os.environ.get("CIRCUMSENSE_NO_COMPILE", "") not in ("", "0"):
-        return None
+    """``fn`` compiled lazily by numba (the machine code cached on disk), or None without numba."""
     try:
         import numba
     except ImportError:
@@ -136,26 +138,36 @@ def jit(fn: Callable[..., None]) -> Callable[..., None] | None:
     return compiled
 
 
-#: :func:`zone_step` compiled, or None (no numba, or ``CIRCUMSENSE_NO_COMPILE`` set): the numpy code runs.
-KERNEL = jit(zone_step)
-_compiled = False
+#: :func:`zone_step` compiled, once :func:`compile_kernel` has run (a ``ZoneRule`` runs it); None before
+#: and without numba (or with ``CIRCUMSENSE_NO_COMPILE`` set): the numpy code runs.
+KERNEL: Callable[..., None] | None = None
+_resolved = False
 
 
-def compile_kernel() -> None:
-    """Compile :data:`KERNEL` for the argument types :meth:`ZoneRule.decide` passes (once a process; the
-    machine code is cached on disk), so that no frame waits for it. Nothing without numba. Should numba
-    fail to compile (or to find a cache directory), the numpy code runs, with a warning saying why.
-    """
-    global KERNEL, _compiled
-    if KERNEL is None or _compiled:
-        return
+def build() -> Callable[..., None] | None:
+    """:func:`zone_step` compiled for the argument types :meth:`ZoneRule.decide` passes (the machine code is
+    cached on disk: a later process loads it), whatever ``CIRCUMSENSE_NO_COMPILE`` says; None without
+    numba, or should it fail to compile (or to find a cache directory), with a warning saying why."""
+    kernel = jit(zone_step)
+    if kernel is None:
+        return None
     f, b, i8 = np.zeros(1), np.zeros(1, dtype=bool), np.zeros(1, dtype=np.int8)
     try:
-        KERNEL(f, f, f, False, i8, b, b, False, f, i8, np.zeros((2, 2, 1)), f, f, f, b, b, 1, 1,
+        kernel(f, f, f, False, i8, b, b, False, f, i8, np.zeros((2, 2, 1)), f, f, f, b, b, 1, 1,
                np.zeros(5, dtype=np.int8), np.zeros(11, dtype=np.intp), np.zeros(1, dtype=np.int64), f.copy(),
                b.copy(), b.copy(), i8.copy(), np.zeros(1, dtype=np.int64), i8.copy(), b.copy(),
                np.zeros(1, dtype=np.intp))
     except Exception as exc:  # numba's errors have no common base; any of them leaves the numpy code
         log.warning("the compiled zone rule is off (numba: %s); the numpy code runs", exc)
-        KERNEL = None
-    _compiled = True
+        return None
+    return kernel
+
+
+def compile_kernel() -> None:
+    """Set :data:`KERNEL` (once a process: a ``ZoneRule`` calls this when built, so that no frame waits for
+    the compiler): :func:`build`'s, unless ``CIRCUMSENSE_NO_COMPILE`` is set. A process that builds no
+    zone rule never imports numba."""
+    global KERNEL, _resolved
+    if not _resolved:
+        _resolved = True
+        KERNEL = None if compile_disabled() else build()
