@@ -392,6 +392,15 @@ def _ms(t_s: float) -> str:
     return f"{1e3 * t_s:8.3f}"
 
 
+def _compiled_kernels() -> list[str]:
+    """The stages the pipelines of this run ran compiled (numba), by name; none without numba."""
+    from circumsense import health_kernel
+    from circumsense.mapping import zone_kernel
+
+    return [name for name, k in (("zone rule", zone_kernel.KERNEL), ("health checks", health_kernel.KERNEL))
+            if k is not None]
+
+
 def run_bench(options: BenchOptions, out: TextIO | None = None, progress: TextIO | None = None) -> dict[str, Any]:
     """Measure everything, print the report on ``out`` (default: standard output) and progress lines on
     ``progress`` (default: standard error); returns the figures (the ``--json`` document)."""
@@ -427,6 +436,8 @@ def run_bench(options: BenchOptions, out: TextIO | None = None, progress: TextIO
         # Other processes descheduling this one land in whichever code is running, in its wall time.
         p(f"load average {load_start:.1f} at the start, {load_end:.1f} at the end, on {os.cpu_count()} CPUs "
           "(above the CPU count, wall times are mostly other processes' time)")
+    compiled = _compiled_kernels()
+    p(f"compiled kernels (numba, the 'fast' extra): {', '.join(compiled) if compiled else 'none, the numpy code ran'}")
     p("")
     p("ratios (pipeline / reference; below 1 the pipeline is faster). CPU: the thread's own time, which other")
     p("processes do not move (compare these); wall: what a real-time frame sees (equal on a quiet machine)")
@@ -472,7 +483,8 @@ def run_bench(options: BenchOptions, out: TextIO | None = None, progress: TextIO
         "command": "circumsense bench", "started": started,
         "machine": {"python": platform.python_version(), "numpy": np.__version__, "platform": platform.platform(),
                     "processor": platform.processor() or platform.machine(), "cpus": os.cpu_count(),
-                    "load_average_start": load_start, "load_average_end": load_end},
+                    "load_average_start": load_start, "load_average_end": load_end,
+                    "compiled_kernels": compiled},
         "options": {"frames": options.frames, "sizes": list(options.sizes),
                     "replay_seconds": options.replay_seconds, "quick": options.quick},
         "sizes": [{"units": r.n_units, "layout": r.label, "rate_hz": r.rate_hz, "warmup_frames": r.warmup_frames,
