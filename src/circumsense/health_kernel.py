@@ -125,7 +125,11 @@ def build(monitor: Any) -> Callable[..., None] | None:
     :class:`~circumsense.health.HealthMonitor`) passes, tried on scratch copies of its state (the machine
     code is cached on disk), whatever ``CIRCUMSENSE_NO_COMPILE`` says; None without numba, or should it
     fail, with a warning saying why."""
-    kernel = jit(health_step)
+    try:  # numba picks its cache directory here: none writable is an error
+        kernel = jit(health_step)
+    except Exception as exc:
+        log.warning("the compiled code is off (numba: %s); the numpy code runs", exc)
+        return None
     if kernel is None:
         return None
     n = monitor.n_units

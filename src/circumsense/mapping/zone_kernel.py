@@ -148,7 +148,11 @@ def build() -> Callable[..., None] | None:
     """:func:`zone_step` compiled for the argument types :meth:`ZoneRule.decide` passes (the machine code is
     cached on disk: a later process loads it), whatever ``CIRCUMSENSE_NO_COMPILE`` says; None without
     numba, or should it fail to compile (or to find a cache directory), with a warning saying why."""
-    kernel = jit(zone_step)
+    try:  # numba picks its cache directory here: none writable is an error
+        kernel = jit(zone_step)
+    except Exception as exc:
+        log.warning("the compiled code is off (numba: %s); the numpy code runs", exc)
+        return None
     if kernel is None:
         return None
     f, b, i8 = np.zeros(1), np.zeros(1, dtype=bool), np.zeros(1, dtype=np.int8)
