@@ -294,7 +294,7 @@ def test_a_ctrl_c_landing_on_another_thread_interrupts_the_prompt_promptly() -> 
 def test_lines_from_a_pipe_split_and_keep_an_unterminated_last_line() -> None:
 
     r, w = os.pipe()
-    os.write(w, "0.5\n1.0\r\n1.5".encode())
+    os.write(w, b"0.5\n1.0\r\n1.5")
     os.close(w)
     with os.fdopen(r, "r") as stdin:
         assert list(_lines(stdin)) == ["0.5", "1.0", "1.5"]
