@@ -3,15 +3,16 @@
 :meth:`ZoneRule.decide <circumsense.mapping.zones.ZoneRule.decide>` is written in numpy, some 80 array
 operations a frame; at a few units each costs ~1 µs whatever it computes, so the rule took ~85 µs of a
 ~400 µs frame at 4 units. This is the same rule as one loop over the units, which numba compiles to
-machine code (~3 µs a frame at 4 units, all of it the call). It does exactly what the numpy code does,
-operation for operation (comparisons, ``±1`` products and one subtraction: no rounding can differ), and
+machine code: ``decide`` then takes ~15 µs at 4 units and at 512 (the call's ~30 arguments and the
+reasons in Python are most of it). It does exactly what the numpy code does, operation for operation
+(comparisons, ``±1`` products and one subtraction: no rounding can differ), and
 ``tests/mapping/test_zone_kernel.py`` steps both through the same streams and checks every output
 and every state array after every frame.
 
-Without numba (or with ``CIRCUMSENSE_NO_COMPILE=1`` in the environment) :data:`KERNEL` is None and
-the numpy code runs. The first use compiles (about 2 s; the machine code is cached on disk, later
-processes load it in ~0.1 s): :class:`~circumsense.mapping.zones.ZoneRule` compiles it when built,
-so no frame waits for it.
+Without numba (or with ``CIRCUMSENSE_NO_COMPILE=1`` in the environment) :data:`KERNEL` stays None and
+the numpy code runs. :class:`~circumsense.mapping.zones.ZoneRule` compiles it when built, so no frame
+waits for it: 3.9 s for both kernels the first time, then (the machine code cached on disk) 0.6-0.7 s a
+process, importing numba included (docs/performance.md).
 """
 
 from __future__ import annotations

@@ -198,7 +198,7 @@ class ZoneRule:
         self.near_proof = floor + NEAR_PROOF_MARGIN * floor_scale * (contact - floor)
         self._near_fall = NEAR_FALL_FRAC * np.abs(peak - floor)
         n = curves.n_units
-        self.cfg_n_units = n
+        self.n_units = n
         self._far_known = np.zeros(n, dtype=bool)  # evidence that the unit is on the far branch
         self._latched = np.zeros(n, dtype=bool)  # the reading fell back after reaching the darkest tissue's peak
         self._top = np.full(n, -np.inf)  # the highest signed reading since it reached that peak
@@ -230,16 +230,12 @@ class ZoneRule:
         self.ambiguous: BoolArray = np.zeros(n, dtype=bool)  #: units whose reading may be on the near branch
         zone_kernel.compile_kernel()  # now (or the cached machine code loaded), not at the first frame
 
-    @staticmethod
-    def _severity(signed: FloatArray, thr_w: FloatArray, thr_i: FloatArray) -> IntArray:
-        """Severity from a signed reading: safe 0, warning 1 or intrusion 3 (NaN: safe, no evidence of more).
+    def _severities(self, signed: FloatArray) -> IntArray:
+        """Severities from a signed reading at the entry and at the exit thresholds, shape (2, n_units), in
+        one comparison: safe 0, warning 1 or intrusion 3 (NaN: safe, no evidence of more).
 
         ``thr_i >= thr_w``, so a reading past the intrusion threshold is past the warning one too: 1 + 2.
         """
-        return (signed >= thr_w).view(np.int8) + 2 * (signed >= thr_i).view(np.int8)
-
-    def _severities(self, signed: FloatArray) -> IntArray:
-        """:meth:`_severity` at the entry and at the exit thresholds, shape (2, n_units): one comparison."""
         past = (signed >= self._thr).view(np.int8)
         sev: IntArray = past[0] + 2 * past[1]
         return sev
@@ -285,9 +281,9 @@ class ZoneRule:
             self._latched[:] = self._far_known[:] = False
         kernel = zone_kernel.KERNEL
         if kernel is not None:  # the same rule compiled, unit by unit (circumsense.mapping.zone_kernel)
-            zone = np.empty(self.cfg_n_units, dtype=np.int8)
-            ambiguous = np.empty(self.cfg_n_units, dtype=bool)
-            code = np.empty(self.cfg_n_units, dtype=np.intp)
+            zone = np.empty(self.n_units, dtype=np.int8)
+            ambiguous = np.empty(self.n_units, dtype=bool)
+            code = np.empty(self.n_units, dtype=np.intp)
             # contiguous inputs: the compiled code has one version, for contiguous arrays (the fast
             # path's median is a column of its sorted window)
             kernel(np.ascontiguousarray(filtered_counts), np.ascontiguousarray(fast_counts),
