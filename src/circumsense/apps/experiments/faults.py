@@ -53,7 +53,8 @@ The host polls the pipeline every 5 ms between frames, as a session loop with a 
 does. The top-level figures of a fault are the worst of its two scenes.
 
 ``faults_beyond`` (:func:`run_beyond`): the optical faults this ring cannot observe (a film on the
-face, an emitter losing efficiency at its normal current), swept past their defaults, with the
+face, an emitter losing efficiency at its normal current, a phototransistor stuck at a current below
+the dark check's limit), swept past their defaults, with the
 tissue held at 1.5 and 1.9 mm -- calibration tissue and the darkest of ``[tissue]`` -- to show where the
 interval stops holding the gap: a weakened optical path reads like darker tissue, so the darkness
 the interval admits is the only margin.
@@ -289,6 +290,8 @@ BEYOND_FAULTS = (
     *(SensorFault("fouled_window", 0, T_FAULT_S, T_CLEAR_S, transmission=x, backscatter=0.0)
       for x in (0.5, 0.3, 0.2, 0.1)),
     *(SensorFault("gain_drift", 0, T_FAULT_S, T_CLEAR_S, change=c, over_s=0.5) for c in (-0.3, -0.6)),
+    # a phototransistor stuck at a constant current below the dark check's limit: lit = dark, "nothing in view"
+    *(SensorFault("stuck_mid", 0, T_FAULT_S, T_CLEAR_S, level_counts=x) for x in (20.0, 150.0)),
 )
 #: Its scenes: the tissue held at gap_mm with albedo (calibration target 0.35; the darkest of [tissue] 0.2).
 BEYOND_SCENES = {"tissue": (1.5, TISSUE_ALBEDO), "tissue_far": (1.9, TISSUE_ALBEDO),
@@ -301,9 +304,9 @@ def _beyond_scene(scene: str) -> SceneSpec:
 
 
 def _fault_label(f: SensorFault) -> str:
-    if f.kind == "fouled_window":
-        return f"fouled_window transmission={f.transmission:g} backscatter={f.backscatter:g}"
-    return f"gain_drift change={f.change:g} over_s={f.over_s:g} cause={f.cause}"
+    params = " ".join(f"{k}={getattr(f, k):g}" if isinstance(getattr(f, k), float) else f"{k}={getattr(f, k)}"
+                      for k in SENSOR_FAULT_PARAMS[f.kind])
+    return f"{f.kind} {params}"
 
 
 def run_beyond(config: Config, seed: int, faults: tuple[SensorFault, ...] = BEYOND_FAULTS,
@@ -387,8 +390,9 @@ def run(ctx: ExperimentContext, kinds: tuple[str, ...] = KINDS,
     md += ["", "### Beyond what the ring can observe", "",
            "A film that absorbs, or an emitter that loses efficiency at its normal current, changes nothing "
            "this ring can measure (no current, no dark level, no reference reflection): it reads like darker "
-           "tissue. The darkness `[tissue]` admits is the only margin. Unit 0 from 1.0 s to 2.0 s, tissue "
-           "held inside the warning distance:", "",
+           "tissue. The darkness `[tissue]` admits is the only margin. A phototransistor stuck at a current "
+           "below `health.dark_max_counts` reads lit = dark, like nothing in view, with no margin at all. "
+           "Unit 0 from 1.0 s to 2.0 s, tissue held inside the warning distance:", "",
            "| fault | tissue gap (mm) | tissue albedo | unit 0 during the fault (safe / warning / intrusion / "
            "unknown frames) | false-safe frames | clearance beyond the truth (frames) |",
            "|---|---|---|---|---|---|"]
