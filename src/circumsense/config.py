@@ -139,6 +139,8 @@ class HealthConfig:
     led_min_counts: float = 35.0  #: an LED current below this (wire protocol v3) is a dead or open LED or wire ...
     led_max_counts: float = 75.0  #: ... and above this a shorted one (healthy: 55-62 counts through 100 Ohm)
     dark_max_counts: float = 300.0  #: a reading with the LED off at or above this: ambient light or an input stuck
+    dark_shift_max_counts: float = 8.0  #: the LED-off level moved from its start by more (ring-relative): stuck ...
+    dark_shift_frames: int = 2  #: ... for this many frames in a row (a spike is one frame)
     fingerprint_check: bool = True  #: at start, each unit's LED current against its calibration's fingerprint
     fingerprint_frames: int = 16  #: frames averaged for that check (the units are unknown until it is done)
     fingerprint_tolerance_frac: float = 0.01  #: a unit's ring-relative LED current off by more: not the unit
@@ -462,6 +464,9 @@ def _health_from(file: str, doc: dict[str, Any]) -> HealthConfig:
         led_min_counts=hr.number("led_min_counts", hd.led_min_counts, minimum=0.0, maximum=1023.0),
         led_max_counts=hr.number("led_max_counts", hd.led_max_counts, minimum=0.0, maximum=1023.0),
         dark_max_counts=hr.number("dark_max_counts", hd.dark_max_counts, minimum=1.0, maximum=1023.0),
+        dark_shift_max_counts=hr.number("dark_shift_max_counts", hd.dark_shift_max_counts, minimum=1.0,
+                                        maximum=1023.0),
+        dark_shift_frames=hr.integer("dark_shift_frames", hd.dark_shift_frames, minimum=1, maximum=1000),
         fingerprint_check=hr.boolean("fingerprint_check", hd.fingerprint_check),
         fingerprint_frames=hr.integer("fingerprint_frames", hd.fingerprint_frames, minimum=1, maximum=1000),
         fingerprint_tolerance_frac=hr.number("fingerprint_tolerance_frac", hd.fingerprint_tolerance_frac,

@@ -158,6 +158,15 @@ class HealthMonitor:
         self._none = np.zeros(n, dtype=bool)
         self._led_bad = self._dark_bad = self._none
         self._led_stays_on = False
+        # Each unit's dark level (LED off) over the session's first frames, its reference afterwards.
+        self._dark_ref_sum = np.zeros(n)
+        self._dark_ref_frames = 0
+        self._dark_ref: FloatArray | None = None
+        self._dark_ref_needed = h.fingerprint_frames
+        self._dark_shift = np.zeros(n)
+        self._dark_run = np.zeros(n, dtype=np.int64)
+        self._dark_ok_run = np.zeros(n, dtype=np.int64)
+        self._dark_moved = self._none
         self._last_led: FloatArray | None = None
         self._last_dark: FloatArray | None = None
         self._last_change = np.full(n, _NEVER, dtype=np.int64)  # frame of each unit's last change
@@ -291,6 +300,9 @@ class HealthMonitor:
         if self._led_stays_on:
             self._led_bad = np.ones(self.n_units, dtype=bool)
         self._dark_bad = dark_counts >= h.dark_max_counts if dark_counts is not None else self._none
+        if dark_counts is not None:
+            self._dark_level(dark_counts)
+            self._dark_bad = self._dark_bad | self._dark_moved
         self._last_led, self._last_dark = led_counts, dark_counts
         kernel = health_kernel.KERNEL
         if kernel is not None:  # the same checks compiled, unit by unit (circumsense.health_kernel)
@@ -305,6 +317,35 @@ class HealthMonitor:
         self._update_reasons(bad, rail, repeated, band, link_reason, conversion, reference, fast_counts, frame)
         self.unhealthy = bad
         return bad
+
+    def _dark_level(self, dark: FloatArray) -> None:
+        """The dark-level check (module docstring): a unit whose LED-off conversion moved from its start-up
+        level by more than ``h.dark_shift_max_counts``, the ring's common change taken out, for
+        ``h.dark_shift_frames`` frames in a row."""
+        h = self.h
+        if self._dark_ref is None:
+            if np.isfinite(dark).all() and not np.count_nonzero(dark >= h.dark_max_counts):
+                self._dark_ref_sum += dark
+                self._dark_ref_frames += 1
+                if self._dark_ref_frames >= self._dark_ref_needed:
+                    self._dark_ref = self._dark_ref_sum / self._dark_ref_frames
+            return
+        d = dark - self._dark_ref
+        common = np.zeros(self._n_rings)
+        for ring in range(self._n_rings):
+            members = d[self._ring_of_unit == ring]
+            members = members[np.isfinite(members)]
+            common[ring] = float(np.median(members)) if members.size else 0.0
+        self._dark_shift = shift = np.abs(d - common[self._ring_of_unit])
+        # Entry beyond the limit for dark_shift_frames frames; exit only back within half of it for as
+        # many: a level sitting near the limit must not flicker between unknown and a reading of nothing.
+        out = shift > h.dark_shift_max_counts  # NaN compares False
+        back = shift <= 0.5 * h.dark_shift_max_counts
+        self._dark_run = np.where(out, self._dark_run + 1, 0)
+        self._dark_ok_run = np.where(back, self._dark_ok_run + 1, 0)
+        self._dark_moved = (self._dark_moved & (self._dark_ok_run < h.dark_shift_frames)) | \
+            (self._dark_run >= h.dark_shift_frames)
+        self._dark_shift = d - common[self._ring_of_unit]
 
     def _checks_compiled(self, kernel: Any, t_s: float, frame: int, raw_counts: FloatArray, fast_counts: FloatArray,
                          valid: BoolArray, conversion: FloatArray, reference: FloatArray,
@@ -446,9 +487,14 @@ class HealthMonitor:
                           "last frame (a frozen conversion)")
             elif rail[u] and self._rail_high[u]:
                 reason = f"saturated: {h.rail_high_samples}+ samples at full scale ({raw[u]:.0f} counts)"
-            elif self._dark_bad[u] and self._last_dark is not None:
+            elif self._last_dark is not None and self._last_dark[u] >= h.dark_max_counts:
                 reason = (f"bright with the LED off: {self._last_dark[u]:.0f} counts, expected < "
                           f"{h.dark_max_counts:.0f} (ambient light, a stuck detector, or an input held high)")
+            elif self._dark_moved[u] and self._last_dark is not None and self._dark_ref is not None:
+                reason = (f"dark level moved: {self._last_dark[u]:.0f} counts with the LED off against "
+                          f"{self._dark_ref[u]:.0f} at start ({self._dark_shift[u]:+.0f} with the ring's common "
+                          f"change taken out, more than {h.dark_shift_max_counts:g}): a detector stuck at a "
+                          "constant current, or light on this unit alone")
             elif rail[u]:
                 reason = (f"no signal: {h.rail_samples}+ samples at the low rail ({raw[u]:.0f} counts): dead unit, "
                           "broken wire or grounded input")

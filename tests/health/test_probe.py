@@ -249,3 +249,35 @@ def test_an_led_current_high_on_several_units_turns_every_unit_unknown(high_unit
     np.testing.assert_array_equal(bad, expected)
     reasons = mon.reasons()
     assert all(("stays lit" in reasons[u]) == all_flagged for u in np.flatnonzero(expected))
+
+
+def test_a_dark_level_that_moves_off_its_start_turns_the_unit_unknown_and_a_common_change_does_not() -> None:
+    """v3 frames. After the first health.fingerprint_frames frames each unit's dark level is its reference.
+    Every unit's dark rising by 40 counts together (a lamp) is the ring's common change: nothing. Unit 2's
+    alone moving by 15 (a detector stuck at a constant current near dark, which reads lit = dark,
+    'nothing in view') is flagged on its health.dark_shift_frames-th frame, with a reason saying so;
+    a one-frame spike of 50 counts is not."""
+    cfg = CONFIG.health
+    mon = HealthMonitor(CONFIG, _curves(_calibration()))
+    n = CONFIG.n_units
+    rng = np.random.default_rng(7)
+    base = np.array([9.0, 12.0, 5.0, 14.0])[:n]
+    flagged = []
+    for k in range(60):
+        dark = base + rng.normal(0, 1.0, n)
+        if 25 <= k:
+            dark = dark + 40.0  # every unit: the ring's common change
+        if k == 30:
+            dark[1] += 50.0  # a spike, one frame
+        if k >= 40:
+            dark[2] += 15.0  # unit 2 alone
+        lit = dark + 100.0 + rng.normal(0, 1.0, n)
+        probe = dark + 35.0
+        reading = lit - dark
+        bad = mon.check(k / 100, k, reading, reading, np.isfinite(reading), probe, dark, np.full(n, 58.0))
+        flagged.append(bad.copy())
+    f = np.array(flagged)
+    assert not f[:40].any(), np.argwhere(f[:40])
+    first = 40 + cfg.dark_shift_frames - 1
+    assert not f[40:first, 2].any() and f[first:, 2].all() and not f[40:, [0, 1, 3]].any()
+    assert "dark level moved" in mon.reasons()[2]

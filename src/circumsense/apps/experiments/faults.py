@@ -290,8 +290,9 @@ BEYOND_FAULTS = (
     *(SensorFault("fouled_window", 0, T_FAULT_S, T_CLEAR_S, transmission=x, backscatter=0.0)
       for x in (0.5, 0.3, 0.2, 0.1)),
     *(SensorFault("gain_drift", 0, T_FAULT_S, T_CLEAR_S, change=c, over_s=0.5) for c in (-0.3, -0.6)),
-    # a phototransistor stuck at a constant current below the dark check's limit: lit = dark, "nothing in view"
-    *(SensorFault("stuck_mid", 0, T_FAULT_S, T_CLEAR_S, level_counts=x) for x in (20.0, 150.0)),
+    # a phototransistor stuck at a constant current below the bright-dark limit: lit = dark, "nothing in view";
+    # the dark-level check sees it unless it sits within health.dark_shift_max_counts of the unit's own dark
+    *(SensorFault("stuck_mid", 0, T_FAULT_S, T_CLEAR_S, level_counts=x) for x in (12.0, 20.0, 150.0)),
 )
 #: Its scenes: the tissue held at gap_mm with albedo (calibration target 0.35; the darkest of [tissue] 0.2).
 BEYOND_SCENES = {"tissue": (1.5, TISSUE_ALBEDO), "tissue_far": (1.9, TISSUE_ALBEDO),
@@ -391,7 +392,8 @@ def run(ctx: ExperimentContext, kinds: tuple[str, ...] = KINDS,
            "A film that absorbs, or an emitter that loses efficiency at its normal current, changes nothing "
            "this ring can measure (no current, no dark level, no reference reflection): it reads like darker "
            "tissue. The darkness `[tissue]` admits is the only margin. A phototransistor stuck at a current "
-           "below `health.dark_max_counts` reads lit = dark, like nothing in view, with no margin at all. "
+           "below `health.dark_max_counts` reads lit = dark, like nothing in view: the dark-level check sees it "
+           "move off the unit's own dark level, unless it lands within `health.dark_shift_max_counts` of it. "
            "Unit 0 from 1.0 s to 2.0 s, tissue held inside the warning distance:", "",
            "| fault | tissue gap (mm) | tissue albedo | unit 0 during the fault (safe / warning / intrusion / "
            "unknown frames) | false-safe frames | clearance beyond the truth (frames) |",
