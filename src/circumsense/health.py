@@ -167,6 +167,15 @@ class HealthMonitor:
         self._dark_run = np.zeros(n, dtype=np.int64)
         self._dark_ok_run = np.zeros(n, dtype=np.int64)
         self._dark_moved = self._none
+        # unit indices per ring, padded with n (a NaN slot) to the largest ring: the rings' medians at once
+        sizes = [r.n_units for r in config.rings]
+        self._ring_table = np.full((len(sizes), max(sizes)), n, dtype=np.intp)
+        for ring in range(len(sizes)):
+            members = np.flatnonzero(self._ring_of_unit == ring)
+            self._ring_table[ring, :members.size] = members
+        self._ring_width = max(sizes)
+        self._ring_start = np.arange(len(sizes)) * self._ring_width
+        self._dark_buf = np.full(n + 1, np.nan)
         self._last_led: FloatArray | None = None
         self._last_dark: FloatArray | None = None
         self._last_change = np.full(n, _NEVER, dtype=np.int64)  # frame of each unit's last change
@@ -331,11 +340,13 @@ class HealthMonitor:
                     self._dark_ref = self._dark_ref_sum / self._dark_ref_frames
             return
         d = dark - self._dark_ref
-        common = np.zeros(self._n_rings)
-        for ring in range(self._n_rings):
-            members = d[self._ring_of_unit == ring]
-            members = members[np.isfinite(members)]
-            common[ring] = float(np.median(members)) if members.size else 0.0
+        # each ring's median change, NaN (missing, or a shorter ring's padding) left out: one sort of a
+        # (rings, largest ring) table, the NaNs sorted last
+        self._dark_buf[:-1] = d
+        table = np.sort(self._dark_buf[self._ring_table], axis=1).ravel()
+        count = self._ring_width - np.isnan(table).reshape(-1, self._ring_width).sum(axis=1)
+        lo = self._ring_start + np.maximum(count - 1, 0) // 2
+        common = np.where(count > 0, 0.5 * (table[lo] + table[lo + (count + 1) % 2]), 0.0)
         self._dark_shift = shift = np.abs(d - common[self._ring_of_unit])
         # Entry beyond the limit for dark_shift_frames frames; exit only back within half of it for as
         # many: a level sitting near the limit must not flicker between unknown and a reading of nothing.

@@ -281,3 +281,25 @@ def test_a_dark_level_that_moves_off_its_start_turns_the_unit_unknown_and_a_comm
     first = 40 + cfg.dark_shift_frames - 1
     assert not f[40:first, 2].any() and f[first:, 2].all() and not f[40:, [0, 1, 3]].any()
     assert "dark level moved" in mon.reasons()[2]
+
+
+def test_the_dark_levels_common_change_is_taken_out_ring_by_ring() -> None:
+    """Three rings of 8 (a NaN reading among them): ring 0's units all brighten by 40 counts with the LED
+    off (a lamp on that side), ring 2's unit 17 alone by 15: only unit 17 is flagged."""
+    from circumsense.apps.bench import size_config, synthetic_calibration
+
+    config = size_config(24)
+    mon = HealthMonitor(config, synthetic_calibration(config).curves())
+    n = config.n_units
+    rng = np.random.default_rng(8)
+    base = rng.uniform(4.0, 14.0, n)
+    bad = np.zeros(n, dtype=bool)
+    for k in range(40):
+        dark = base + rng.normal(0, 1.0, n)
+        if k >= 25:
+            dark[:8] += 40.0
+            dark[17] += 15.0
+            dark[5] = np.nan  # one missing conversion in ring 0
+        reading = np.full(n, 2.0)
+        bad = mon.check(k / 100, k, reading, reading, np.isfinite(reading), dark + 35.0, dark, np.full(n, 58.0))
+    np.testing.assert_array_equal(np.flatnonzero(bad), [17])
