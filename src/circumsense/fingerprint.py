@@ -175,13 +175,14 @@ class LedReference:
             failed_units = np.flatnonzero(members & off).tolist()
             failed = ", ".join(self.names[j] for j in failed_units)
             verb = "does" if len(failed_units) == 1 else "do"
-            for u in np.flatnonzero(members & ~off & np.isfinite(self.fingerprint)).tolist():
+            for u in np.flatnonzero(members & ~off).tolist():  # with or without a fingerprint of its own
                 suspect[u] = True
+                own = (f"{self.names[u]}'s match (within {100 * tol:g} %) proves little"
+                       if math.isfinite(self.fingerprint[u]) else f"{self.names[u]} has no fingerprint to check")
                 self._foreign_reason[u] = (
                     f"fingerprint: {failed} of this ring {verb} not match the calibration, so it may be another "
-                    f"ring's or swapped, and {self.names[u]}'s match (within "
-                    f"{100 * tol:g} %) proves little: recalibrate, or accept it with --accept-fingerprint")
-            if (members & ~off & np.isfinite(self.fingerprint)).any():
+                    f"ring's or swapped, and {own}: recalibrate, or accept it with --accept-fingerprint")
+            if (members & ~off).any():
                 log.warning("%s: %s", failed, "every unit of the ring is unknown (the calibration may not be "
                             "this ring's); --accept-fingerprint to use it anyway")
         self.foreign = suspect

@@ -160,9 +160,10 @@ class HealthMonitor:
         self._led_stays_on = False
         # Each unit's dark level (LED off) over the session's first frames, its reference afterwards.
         self._dark_ref_sum = np.zeros(n)
-        self._dark_ref_frames = 0
-        self._dark_ref: FloatArray | None = None
+        self._dark_ref_frames = np.zeros(n, dtype=np.int64)
+        self._dark_ref: FloatArray = np.full(n, np.nan)  # NaN until the unit's own frames have made it
         self._dark_ref_needed = h.fingerprint_frames
+        self._dark_ref_pending = True  # some unit has no reference yet
         self._dark_shift = np.zeros(n)
         self._dark_run = np.zeros(n, dtype=np.int64)
         self._dark_ok_run = np.zeros(n, dtype=np.int64)
@@ -332,14 +333,18 @@ class HealthMonitor:
         level by more than ``h.dark_shift_max_counts``, the ring's common change taken out, for
         ``h.dark_shift_frames`` frames in a row."""
         h = self.h
-        if self._dark_ref is None:
-            if np.isfinite(dark).all() and not np.count_nonzero(dark >= h.dark_max_counts):
-                self._dark_ref_sum += dark
-                self._dark_ref_frames += 1
-                if self._dark_ref_frames >= self._dark_ref_needed:
-                    self._dark_ref = self._dark_ref_sum / self._dark_ref_frames
-            return
-        d = dark - self._dark_ref
+        if self._dark_ref_pending:
+            # each unit's reference from its own present, not bright frames: one unit missing or bright
+            # from power-on must not leave the others unchecked (the ring's median skips units without)
+            take = np.isnan(self._dark_ref) & np.isfinite(dark) & (dark < h.dark_max_counts)
+            self._dark_ref_sum += np.where(take, dark, 0.0)
+            self._dark_ref_frames += take
+            done = np.isnan(self._dark_ref) & (self._dark_ref_frames >= self._dark_ref_needed)
+            if np.count_nonzero(done):
+                self._dark_ref = np.where(done, self._dark_ref_sum / np.maximum(self._dark_ref_frames, 1),
+                                          self._dark_ref)
+                self._dark_ref_pending = bool(np.isnan(self._dark_ref).any())
+        d = dark - self._dark_ref  # NaN where the unit has no reference yet: no verdict, not in the median
         # each ring's median change, NaN (missing, or a shorter ring's padding) left out: one sort of a
         # (rings, largest ring) table, the NaNs sorted last
         self._dark_buf[:-1] = d
@@ -501,7 +506,7 @@ class HealthMonitor:
             elif self._last_dark is not None and self._last_dark[u] >= h.dark_max_counts:
                 reason = (f"bright with the LED off: {self._last_dark[u]:.0f} counts, expected < "
                           f"{h.dark_max_counts:.0f} (ambient light, a stuck detector, or an input held high)")
-            elif self._dark_moved[u] and self._last_dark is not None and self._dark_ref is not None:
+            elif self._dark_moved[u] and self._last_dark is not None:
                 reason = (f"dark level moved: {self._last_dark[u]:.0f} counts with the LED off against "
                           f"{self._dark_ref[u]:.0f} at start ({self._dark_shift[u]:+.0f} with the ring's common "
                           f"change taken out, more than {h.dark_shift_max_counts:g}): a detector stuck at a "

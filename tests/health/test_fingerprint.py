@@ -136,3 +136,15 @@ def test_a_calibration_without_fingerprints_is_run_unchecked_and_says_so_once(
     assert (ups[-1].zones == Zone.SAFE).all()
     lines = [m for m in caplog.messages if "holds no LED fingerprint" in m]
     assert len(lines) == 1 and "ring0/u0, ring0/u1, ring0/u2, ring0/u3" in lines[0]
+
+
+def test_a_mismatch_also_turns_unknown_a_ring_mate_that_has_no_fingerprint() -> None:
+    """A file failing on one unit may be another ring's: a unit without a fingerprint of its own is no
+    more trusted than one that matched by chance."""
+    calib = simring.calibration("default", 0)
+    units = list(calib.units)
+    units[3] = replace(units[3], fingerprint=replace(units[3].fingerprint, led_current_counts=None))
+    _, ups = _updates(replace(calib, units=tuple(units)), seed=4)
+    last = ups[-1]
+    assert (last.zones == Zone.UNKNOWN).all()
+    assert "ring0/u3 has no fingerprint to check" in last.reasons[3]

@@ -303,3 +303,24 @@ def test_the_dark_levels_common_change_is_taken_out_ring_by_ring() -> None:
         reading = np.full(n, 2.0)
         bad = mon.check(k / 100, k, reading, reading, np.isfinite(reading), dark + 35.0, dark, np.full(n, 58.0))
     np.testing.assert_array_equal(np.flatnonzero(bad), [17])
+
+
+@pytest.mark.parametrize("blocker", ["missing", "bright"])
+def test_one_unit_missing_or_bright_from_power_on_leaves_the_others_dark_level_checked(blocker: str) -> None:
+    """Each unit's dark reference comes from its own frames: unit 3 without a dark conversion (NaN), or
+    bright from power-on, must not switch the check off for the rest (review: it did, and a detector of
+    unit 0 stuck later read safe)."""
+    mon = HealthMonitor(CONFIG, _curves(_calibration()))
+    n = CONFIG.n_units
+    rng = np.random.default_rng(9)
+    base = np.array([9.0, 12.0, 5.0, 14.0])[:n]
+    bad = np.zeros(n, dtype=bool)
+    for k in range(50):
+        dark = base + rng.normal(0, 1.0, n)
+        dark[3] = np.nan if blocker == "missing" else 400.0
+        if k >= 40:
+            dark[0] += 20.0  # unit 0's detector stuck near dark
+        reading = np.full(n, 2.0) + rng.normal(0, 1.0, n)
+        bad = mon.check(k / 100, k, reading, reading, np.isfinite(reading), dark + 35.0, dark, np.full(n, 58.0))
+    assert bad[0] and "dark level moved" in mon.reasons()[0]
+    assert not bad[1] and not bad[2]

@@ -221,7 +221,7 @@ def _score(config: Config, kind: str, clean: _Record, faulty: _Record) -> dict[s
                     far = np.isfinite(ref_g) & ~np.isnan(g) & (np.minimum(g, 1e9) - ref_g > hyst)
                 point_far += int((affected & far).sum())
                 if kind in GAP_ONLY_KINDS:  # once wrong, a drifted gain stays wrong until the fault clears
-                    corrupt_now = far_of_truth | (corrupt_now & (t < T_CLEAR_S))
+                    corrupt_now = (far_of_truth & (t >= T_FAULT_S)) | (corrupt_now & (t < T_CLEAR_S))
                 else:
                     corrupt_now = affected & (off | far)
         if seq is not None or link:  # a link fault leaves only the polls: they stand for the lost frames
