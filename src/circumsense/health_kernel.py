@@ -9,20 +9,17 @@ only for units that are or were unhealthy). ``tests/health/test_health_kernel.py
 same faulty streams and compares every output and every state array after every frame.
 
 Without numba (or with ``CIRCUMSENSE_NO_COMPILE=1``) :data:`KERNEL` is None and the numpy code runs;
-:func:`circumsense.mapping.zone_kernel.jit` decides, for both kernels.
+:func:`circumsense.compiled.jit` decides, for both kernels.
 """
 
 from __future__ import annotations
 
-import logging
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
-from circumsense.mapping.zone_kernel import compile_disabled, jit
-
-log = logging.getLogger("circumsense")
+from circumsense.compiled import build_kernel, compile_disabled
 
 
 def health_step(raw: Any, fast: Any, valid: Any, conversion: Any, reference: Any, probe: Any, has_probe: bool,
@@ -125,25 +122,12 @@ def build(monitor: Any) -> Callable[..., None] | None:
     :class:`~circumsense.health.HealthMonitor`) passes, tried on scratch copies of its state (the machine
     code is cached on disk), whatever ``CIRCUMSENSE_NO_COMPILE`` says; None without numba, or should it
     fail, with a warning saying why."""
-    try:  # numba picks its cache directory here: none writable is an error
-        kernel = jit(health_step)
-    except Exception as exc:
-        log.warning("the compiled code is off (numba: %s); the numpy code runs", exc)
-        return None
-    if kernel is None:
-        return None
     n = monitor.n_units
     f, b = np.full(n, np.nan), np.zeros(n, dtype=bool)
     i64 = np.zeros(n, dtype=np.int64)
-    try:
-        kernel(f, f, b, f, f, f, True, True, 0.0, 1, b, *monitor._kernel_constants, monitor._up_count.copy(),
-               monitor._down_count.copy(), f.copy(), f.copy(), f.copy(), i64.copy(), i64.copy(), b.copy(), i64.copy(),
-               b.copy(), b.copy(), b.copy(), b.copy(), f.copy(), f.copy(), i64.copy(), b.copy(), b.copy(), b.copy(),
-               b.copy())
-    except Exception as exc:  # numba's errors have no common base; any of them leaves the numpy code
-        log.warning("the compiled health checks are off (numba: %s); the numpy code runs", exc)
-        return None
-    return kernel
+    state = (monitor._up_count, monitor._down_count, f, f, f, i64, i64, b, i64, b, b, b, b, f, f, i64, b, b, b, b)
+    return build_kernel(health_step, "health checks", f, f, b, f, f, f, True, True, 0.0, 1, b,
+                        *monitor._kernel_constants, *(a.copy() for a in state))
 
 
 def compile_kernel(monitor: Any) -> None:

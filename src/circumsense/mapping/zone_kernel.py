@@ -17,16 +17,14 @@ process, importing numba included (docs/performance.md).
 
 from __future__ import annotations
 
-import logging
-import os
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
+from circumsense.compiled import build_kernel, compile_disabled
 from circumsense.messages import RangeStatus, Zone
 
-log = logging.getLogger("circumsense")
 _NEG_INF = -np.inf
 # plain ints, frozen into the compiled code
 _INVALID = int(RangeStatus.INVALID)
@@ -124,21 +122,6 @@ def zone_step(filtered: Any, fast: Any, near_in: Any, has_near: bool, status: An
         code[u] = reason_of_cause[cause]
 
 
-def compile_disabled() -> bool:
-    """``CIRCUMSENSE_NO_COMPILE`` is set (to anything but "" or "0"): the numpy code runs."""
-    return os.environ.get("CIRCUMSENSE_NO_COMPILE", "") not in ("", "0")
-
-
-def jit(fn: Callable[..., None]) -> Callable[..., None] | None:
-    """``fn`` compiled lazily by numba (the machine code cached on disk), or None without numba."""
-    try:
-        import numba
-    except ImportError:
-        return None
-    compiled: Callable[..., None] = numba.njit(cache=True, nogil=True)(fn)
-    return compiled
-
-
 #: :func:`zone_step` compiled, once :func:`compile_kernel` has run (a ``ZoneRule`` runs it); None before
 #: and without numba (or with ``CIRCUMSENSE_NO_COMPILE`` set): the numpy code runs.
 KERNEL: Callable[..., None] | None = None
@@ -149,23 +132,11 @@ def build() -> Callable[..., None] | None:
     """:func:`zone_step` compiled for the argument types :meth:`ZoneRule.decide` passes (the machine code is
     cached on disk: a later process loads it), whatever ``CIRCUMSENSE_NO_COMPILE`` says; None without
     numba, or should it fail to compile (or to find a cache directory), with a warning saying why."""
-    try:  # numba picks its cache directory here: none writable is an error
-        kernel = jit(zone_step)
-    except Exception as exc:
-        log.warning("the compiled code is off (numba: %s); the numpy code runs", exc)
-        return None
-    if kernel is None:
-        return None
     f, b, i8 = np.zeros(1), np.zeros(1, dtype=bool), np.zeros(1, dtype=np.int8)
-    try:
-        kernel(f, f, f, False, i8, b, b, False, f, i8, np.zeros((2, 2, 1)), f, f, f, b, b, 1, 1,
-               np.zeros(5, dtype=np.int8), np.zeros(11, dtype=np.intp), np.zeros(1, dtype=np.int64), f.copy(),
-               b.copy(), b.copy(), i8.copy(), np.zeros(1, dtype=np.int64), i8.copy(), b.copy(),
-               np.zeros(1, dtype=np.intp))
-    except Exception as exc:  # numba's errors have no common base; any of them leaves the numpy code
-        log.warning("the compiled zone rule is off (numba: %s); the numpy code runs", exc)
-        return None
-    return kernel
+    return build_kernel(zone_step, "zone rule", f, f, f, False, i8, b, b, False, f, i8, np.zeros((2, 2, 1)), f, f,
+                        f, b, b, 1, 1, np.zeros(5, dtype=np.int8), np.zeros(11, dtype=np.intp),
+                        np.zeros(1, dtype=np.int64), f.copy(), b.copy(), b.copy(), i8.copy(),
+                        np.zeros(1, dtype=np.int64), i8.copy(), b.copy(), np.zeros(1, dtype=np.intp))
 
 
 def compile_kernel() -> None:
