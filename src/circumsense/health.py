@@ -352,7 +352,8 @@ class HealthMonitor:
         count = self._ring_width - np.isnan(table).reshape(-1, self._ring_width).sum(axis=1)
         lo = self._ring_start + np.maximum(count - 1, 0) // 2
         common = np.where(count > 0, 0.5 * (table[lo] + table[lo + (count + 1) % 2]), 0.0)
-        self._dark_shift = shift = np.abs(d - common[self._ring_of_unit])
+        self._dark_shift = d - common[self._ring_of_unit]  # signed, for the reason
+        shift = np.abs(self._dark_shift)
         # Entry beyond the limit for dark_shift_frames frames; exit only back within half of it for as
         # many: a level sitting near the limit must not flicker between unknown and a reading of nothing.
         out = shift > h.dark_shift_max_counts  # NaN compares False
@@ -361,7 +362,6 @@ class HealthMonitor:
         self._dark_ok_run = np.where(back, self._dark_ok_run + 1, 0)
         self._dark_moved = (self._dark_moved & (self._dark_ok_run < h.dark_shift_frames)) | \
             (self._dark_run >= h.dark_shift_frames)
-        self._dark_shift = d - common[self._ring_of_unit]
 
     def _checks_compiled(self, kernel: Any, t_s: float, frame: int, raw_counts: FloatArray, fast_counts: FloatArray,
                          valid: BoolArray, conversion: FloatArray, reference: FloatArray,
