@@ -269,26 +269,28 @@ def test_cli_on_sim_with_piped_stdin_writes_a_points_file_fit_can_read(tmp_path)
     assert np.all((readings >= 0) & (readings <= 1023))
 
 
-def test_a_ctrl_c_landing_on_another_thread_interrupts_the_prompt_promptly() -> None:
-    """The signal handled by a worker thread still interrupts a stdin prompt that has no input."""
-
+def test_a_ctrl_c_landing_on_another_thread_interrupts_the_prompt_before_any_input() -> None:
+    """The signal handled by a worker thread still interrupts a stdin prompt that has no input: the
+    prompt raises KeyboardInterrupt before the worker, much later, writes a line (a read blocked on
+    stdin would only notice the Ctrl-C once that line arrived)."""
     r, w = os.pipe()
+    wrote = threading.Event()
     with os.fdopen(r, "r") as stdin, os.fdopen(w, "w") as feed:
         def worker() -> None:
             time.sleep(0.3)
             signal.raise_signal(signal.SIGINT)  # runs the C-level handler on this thread
             time.sleep(3.0)
+            wrote.set()
             feed.write("1.0\n")  # unblocks a read that ignored the signal, so the test cannot hang
             feed.flush()
 
         t = threading.Thread(target=worker, daemon=True)
-        t0 = time.monotonic()
         t.start()
         with pytest.raises(KeyboardInterrupt):
             next(_lines(stdin))
-        elapsed_s = time.monotonic() - t0
+        interrupted_before_input = not wrote.is_set()
         t.join()
-    assert elapsed_s < 2.0, f"the prompt noticed the Ctrl-C after {elapsed_s:.1f} s"
+    assert interrupted_before_input, "the Ctrl-C was only noticed when a line arrived"
 
 
 def test_lines_from_a_pipe_split_and_keep_an_unterminated_last_line() -> None:
