@@ -160,6 +160,10 @@ class Config:
     health: HealthConfig = field(default_factory=HealthConfig)
     tissue: TissueConfig = field(default_factory=TissueConfig)
     rate_hz: float = 100.0
+    #: How the firmware lights the LEDs (wire protocol v3): ``"per_unit"`` (``make``: one pin per LED,
+    #: one LED lit at a time, one current conversion each) or ``"shared"`` (``make LED_SHARED=1``: one
+    #: line for every LED, all lit together, one current conversion for the line in every unit's field).
+    led_line: str = "per_unit"
     source: str = "<defaults>"
 
     @property
@@ -187,6 +191,8 @@ class Config:
         return replace(self, **changes)
 
 
+#: The firmware's LED wirings (``Config.led_line``).
+LED_LINES = ("per_unit", "shared")
 #: Most channels a configuration may read (every ring together): 64 rings x 64 units. The wire protocol
 #: carries at most 26 channels a frame; larger rings come through other links (the API, recordings).
 MAX_CHANNELS = 4096
@@ -315,6 +321,7 @@ def config_from_dict(doc: dict[str, Any], file: str = "<dict>", base_dir: Path |
 
     sampling = _Reader(file, _table(file, doc, "sampling"), "sampling.")
     rate_hz = sampling.number("rate_hz", 100.0, minimum=0.0, strict_min=True, maximum=100_000.0)
+    led_line = sampling.choice("led_line", "per_unit", LED_LINES)
     sampling.check_unknown()
 
     segments = []
@@ -436,7 +443,8 @@ def config_from_dict(doc: dict[str, Any], file: str = "<dict>", base_dir: Path |
         raise ConfigError(f"{file}: zones.hysteresis_mm = {zones.hysteresis_mm}: expected less than "
                           f"zones.warning_mm - zones.intrusion_mm = {zones.warning_mm - zones.intrusion_mm:g}")
     return Config(segments=tuple(segments), rings=tuple(rings), filter=filt, ranging=ranging,
-                  zones=zones, health=health, tissue=tissue, rate_hz=rate_hz, source=file)
+                  zones=zones, health=health, tissue=tissue, rate_hz=rate_hz, led_line=led_line,
+                  source=file)
 
 
 def _health_from(file: str, doc: dict[str, Any]) -> HealthConfig:
@@ -514,7 +522,8 @@ def config_to_doc(config: Config) -> dict[str, Any]:
         if r.calibration is not None:
             t["calibration"] = str(r.calibration)
         rings.append(t)
-    return {"sampling": {"rate_hz": config.rate_hz}, "segments": [table(s) for s in config.segments],
+    return {"sampling": {"rate_hz": config.rate_hz, "led_line": config.led_line},
+            "segments": [table(s) for s in config.segments],
             "rings": rings, "filter": table(config.filter), "ranging": table(config.ranging),
             "zones": table(config.zones), "health": table(config.health), "tissue": table(config.tissue)}
 

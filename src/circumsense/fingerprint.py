@@ -81,6 +81,13 @@ class LedReference:
         self.checking = np.zeros(n, dtype=bool)
         self.drifted = np.zeros(n, dtype=bool)
         self.scale: FloatArray = np.ones(n)  #: factor applied to each unit's reading
+        # One LED line (``sampling.led_line = "shared"``): one current for every LED, sent in every unit's
+        # field; an LED that dies, opens or shorts moves it by about its share, 1/n of the line.
+        self.shared_line = config.led_line == "shared"
+        self._per_led = float(n) if self.shared_line else 1.0
+        self.line_tolerance_frac = 0.5 / n  #: the line's current off its reference by more: every unit unknown
+        self.line_changed = False
+        self._line_counts = self._line_reference = math.nan
         self.done = False  #: the identity check has run (or has nothing to check)
         self._reasons = [""] * n
         self._foreign_reason = [""] * n
@@ -105,7 +112,8 @@ class LedReference:
                             ", ".join(self.names[u] for u in blind), "its" if len(blind) == 1 else "their")
         h = self.h
         led = np.asarray(led_counts, dtype=np.float64)
-        healthy = (led >= h.led_min_counts) & (led <= h.led_max_counts)  # the others are the health check's
+        per_led = led / self._per_led
+        healthy = (per_led >= h.led_min_counts) & (per_led <= h.led_max_counts)  # the others are the health check's
         if not self.done:
             self._sum += np.where(healthy, led, 0.0)
             self._count += healthy
@@ -118,7 +126,17 @@ class LedReference:
             known = np.isfinite(ratio)
             self.drifted = known & (np.abs(ratio - 1.0) > h.drift_max_frac)
             self.scale = np.where(known & ~self.drifted, 1.0 / np.where(known, ratio, 1.0), 1.0)
+        if self.shared_line and self.done:
+            # Half an LED's share off the line's reference: one of its LEDs died, opened or shorted. Which one
+            # the current cannot tell, and a unit whose LED is dark reads "nothing in view": all are unknown.
+            # (Judged on this frame's current: the drift's smoothing would let a step pass for a while.)
+            self._line_counts = float(np.median(led))
+            reference = float(np.nanmedian(self.reference)) if np.isfinite(self.reference).any() else math.nan
+            self.line_changed = bool(abs(self._line_counts / reference - 1.0) > self.line_tolerance_frac)
+            self._line_reference = reference
         bad = self.foreign | self.checking | self.drifted
+        if self.line_changed:
+            bad = np.ones(self.n_units, dtype=bool)
         if bad.any() or any(self._reasons):
             for u in range(self.n_units):
                 self._reasons[u] = self._reason(u) if bad[u] else ""
@@ -129,6 +147,11 @@ class LedReference:
             return self._foreign_reason[u]
         if self.checking[u]:
             return f"checking the LED fingerprint (the first {self.h.fingerprint_frames} frames)"
+        if self.line_changed:
+            return (f"LED or optics: the LED line's current {self._line_counts:.0f} counts against "
+                    f"{self._line_reference:.0f} ({100 * (self._line_counts / self._line_reference - 1):+.0f} %, "
+                    f"more than half of one LED's share, {100 * self.line_tolerance_frac:.1f} %): an LED on the "
+                    "line died, opened or shorted, and the current cannot tell which; every unit is unknown")
         assert self._mean is not None
         return (f"drifted: LED current {self._mean[u]:.1f} counts against {self.reference[u]:.1f} "
                 f"({100 * (self._mean[u] / self.reference[u] - 1):+.0f} %, more than "

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 import math
 import tomllib
+from dataclasses import fields
 from pathlib import Path
 
 import pytest
@@ -19,6 +20,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from circumsense.config import (
+    LED_LINES,
     Config,
     FilterConfig,
     HealthConfig,
@@ -65,6 +67,7 @@ def configs(draw: st.DrawFn) -> Config:
         ch += n_units
     intrusion = draw(_pos(0.1, 2.0))
     warning = intrusion + draw(_pos(0.2, 2.0))
+    led_min = draw(st.floats(0, 500))
     return Config(
         segments=segments, rings=tuple(rings),
         filter=FilterConfig(order=draw(st.sampled_from(("reject_first", "average_first"))),
@@ -83,10 +86,26 @@ def configs(draw: st.DrawFn) -> Config:
                             max_frames_lost=draw(st.integers(0, 9)), link_recover_frames=draw(st.integers(1, 9)),
                             probe_max_counts=draw(st.floats(0, 1000)), probe_silent_counts=draw(st.floats(0, 9)),
                             probe_frames=3, probe_window=draw(st.integers(3, 16)),
-                            probe_open_frac=draw(_pos(0.01, 1.0))),
+                            probe_open_frac=draw(_pos(0.01, 1.0)), led_min_counts=led_min,
+                            led_max_counts=led_min + draw(_pos(1, 500)), dark_max_counts=draw(st.floats(1, 1023)),
+                            dark_shift_max_counts=draw(st.floats(1, 100)), dark_shift_frames=draw(st.integers(1, 50)),
+                            fingerprint_check=draw(st.booleans()), fingerprint_frames=draw(st.integers(1, 100)),
+                            fingerprint_tolerance_frac=draw(_pos(0.001, 0.2)), drift_max_frac=draw(_pos(0.01, 0.9)),
+                            drift_smoothing_frames=draw(st.integers(1, 1000))),
         tissue=TissueConfig(reflectance_min_rel=draw(_pos(0.05, 1.0)), reflectance_max_rel=draw(st.floats(1.0, 20.0)),
                             max_tilt_deg=draw(st.floats(0.0, 80.0)), tilt_exponent=draw(st.floats(0.0, 5.0))),
-        rate_hz=draw(_pos(1.0, 5000.0)))
+        rate_hz=draw(_pos(1.0, 5000.0)), led_line=draw(st.sampled_from(LED_LINES)))
+
+
+def test_the_strategy_draws_every_key_of_the_configuration() -> None:
+    """A key the strategy leaves at its default is a key the round trips never try."""
+    drawn = {"rate_hz", "led_line", "segments", "rings", "filter", "ranging", "zones", "health", "tissue"}
+    assert {f.name for f in fields(Config)} - {"source"} == drawn
+    text = Path(__file__).read_text()
+    source = text[text.index("def configs("):text.index("def test_the_strategy_draws")]
+    for section in (SegmentConfig, RingConfig, FilterConfig, RangingConfig, ZoneConfig, HealthConfig, TissueConfig):
+        missing = [f.name for f in fields(section) if f"{f.name}=" not in source]
+        assert not missing, f"{section.__name__}: the strategy never draws {missing}"
 
 
 @settings(max_examples=60)

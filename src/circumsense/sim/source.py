@@ -91,10 +91,11 @@ class SimSource:
         Switch the LEDs as the firmware's default build does (protocol v3): readings are
         lit - dark, with ``dark_counts`` and ``led_counts``; needs ``probe``. False: frames as
         protocol v2 sends them. None (the default): as ``probe``.
-    shared_led_line : bool
+    shared_led_line : bool or None
         With ``leds``: one line drives every LED (``make LED_SHARED=1``): every unit's LED is on
         during each lit conversion (the crosstalk matrix applies) and ``led_counts`` holds the
-        ring's total current for every unit.
+        ring's total current for every unit. None (the default): as the configuration's
+        ``sampling.led_line`` says.
     sensor_faults : iterable of SensorFault
         Unit faults inside the signal chain (:mod:`circumsense.sim.sensor_faults`); more can be
         added later with ``sim.sensor_faults.add(fault)``.
@@ -118,12 +119,15 @@ class SimSource:
     def __init__(self, config: Config, world: World, motion: Motion, seed: int,
                  response: SensorResponse | None = None, electronics: ElectronicsParams | None = None,
                  mocap: MocapParams | None = DEFAULT_MOCAP, t0_s: float = 0.0, probe: bool = True,
-                 leds: bool | None = None, shared_led_line: bool = False, sensor_faults: Iterable[SensorFault] = (),
+                 leds: bool | None = None, shared_led_line: bool | None = None,
+                 sensor_faults: Iterable[SensorFault] = (),
                  window_reflection: float = DEFAULT_WINDOW_REFLECTION) -> None:
         if leds is None:
             leds = probe  # the firmware's default build (v3) switches the LEDs; v1 frames (no probe) cannot
         if leds and not probe:
             raise ConfigError("SimSource: leds=True needs probe=True (protocol v3 carries the pull-up probe)")
+        if shared_led_line is None:
+            shared_led_line = bool(leds) and config.led_line == "shared"
         if shared_led_line and not leds:
             raise ConfigError("SimSource: shared_led_line=True needs leds=True")
         if motion.robot.n_cables_total != config.n_cables_total:
@@ -233,7 +237,16 @@ class SimSource:
             smp = self.electronics.sample_leds(relative, t_sample, shared=self.shared_led_line, stuck_on=stuck_on)
             lit, dark_u, probe_u, led_u = smp.lit, smp.dark, smp.probe, smp.led
             if faults is not None:
-                led_u = led_u * faults.led_drive(t)  # the fault models' LED current (a dead LED draws none)
+                drive = faults.led_drive(t)  # the fault models' LED current (a dead LED draws none)
+                if not self.shared_led_line:
+                    led_u = led_u * drive
+                elif (drive != 1.0).any():  # one line: the line's current is every LED's, in every field
+                    leds = self.electronics.leds
+                    assert leds is not None
+                    params = self.electronics_params
+                    faulty = replace(leds, drive=leds.drive * drive)
+                    led_u = led_u * (faulty.current_a(params, shared=True).sum()
+                                     / leds.current_a(params, shared=True).sum())
                 # a stuck phototransistor reads its constant current with the LED off too; an LED that
                 # cannot be switched off lights the dark conversion and the probe as it lights the lit one
                 stuck = faults.stuck_units(t) | stuck_on
@@ -322,16 +335,24 @@ class SimSource:
         noise, ~0.3 counts over 10 samples, is left out).
         """
         rng = np.random.default_rng(self._ss_spare if seed is None else seed)
-        pts = displacement_stage(self.response, self.electronics_params, self.electronics.gains, rng,
+        p = self.electronics_params
+        light: FloatArray | None = None
+        if self.shared_led_line:  # every LED lit together, at the shared line's current, as in the frames
+            assert self.electronics.leds is not None
+            factor = self.electronics.leds.light_factor(p, shared=True)
+            light = factor[:, None] * (np.eye(self.n_units) if self._crosstalk is None else self._crosstalk)
+        pts = displacement_stage(self.response, p, self.electronics.gains, rng,
                                  distance_mm=distance_mm, samples_per_point=samples_per_point,
-                                 fs_hz=self.config.rate_hz, window=self.window)
+                                 fs_hz=self.config.rate_hz, window=self.window, light=light)
         if not self.leds:
             return pts
-        p = self.electronics_params
         dark = (self.electronics.gains.dark_v + p.ambient_v) * p.counts_per_v
         assert self.electronics.leds is not None
-        # the LED currents the stage session saw (its mean over every sample), the units' fingerprint
+        # the LED currents the stage session saw (its mean over every sample), the units' fingerprint; one LED
+        # line sends the line's one current in every unit's field
         current_counts = self.electronics.leds.current_a(p, self.shared_led_line) * p.sense_ohm * p.counts_per_v
+        if self.shared_led_line:
+            current_counts = np.full(self.n_units, current_counts.sum())
         n_samples = pts.readings_counts.shape[0] * samples_per_point
         led = current_counts + rng.normal(0.0, math.sqrt(p.sense_white_var_counts2 + 1 / 12) / math.sqrt(n_samples),
                                           current_counts.shape)

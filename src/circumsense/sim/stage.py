@@ -46,7 +46,8 @@ def default_stage_distances(n_points: int = 60, near_mm: float = 0.0, far_mm: fl
 def displacement_stage(response: SensorResponse, params: ElectronicsParams, gains: UnitGains,
                        rng: np.random.Generator, distance_mm: FloatArray | None = None,
                        samples_per_point: int = 10, albedo: float = TISSUE_ALBEDO,
-                       fs_hz: float = 100.0, window: OpticalWindow | None = None) -> StagePoints:
+                       fs_hz: float = 100.0, window: OpticalWindow | None = None,
+                       light: FloatArray | None = None) -> StagePoints:
     """Read every unit at each stage distance.
 
     Parameters
@@ -68,6 +69,11 @@ def displacement_stage(response: SensorResponse, params: ElectronicsParams, gain
     window : OpticalWindow, optional
         Recessed faces: distances are from the sleeve's surface, the optics see them plus each
         unit's offset, and the window's reflection adds (default: faces flush, no window).
+    light : ndarray, shape (n_units, n_units), optional
+        What reaches each unit's detector from each unit's response, relative to its own LED lit
+        alone at nominal current (default: the identity). One LED line lights every LED at once, at
+        a lower current, and each unit sees its neighbours' light too: the stage then reads the
+        ring as the frames will.
 
     Returns
     -------
@@ -85,6 +91,8 @@ def displacement_stage(response: SensorResponse, params: ElectronicsParams, gain
         g = (d[:, None] + window.offset_mm[None, :]).ravel()                     # (n_points n_units,)
         r2 = response(g, np.ones_like(g), np.full_like(g, albedo)).reshape(d.shape[0], n_units)
         relative = np.repeat(r2 + window.reflection, samples_per_point, axis=0)
+    if light is not None:
+        relative = relative @ np.asarray(light, dtype=np.float64).T
     counts = electronics.sample_block(relative)
     readings = counts.reshape(d.shape[0], samples_per_point, n_units).mean(axis=1)
     return StagePoints(distance_mm=d, readings_counts=readings, samples_per_point=samples_per_point,
