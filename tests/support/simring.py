@@ -30,6 +30,7 @@ from circumsense.pipeline import Pipeline
 from circumsense.sensing import SensorLayout
 from circumsense.sim import ElectronicsParams, Motion, MovingPlate, SimSource, StraightTrajectory, World
 from circumsense.sim.avoidance_scenarios import multi_ring_config
+from circumsense.sim.scenario import tilted_normal
 from circumsense.sim.world import TISSUE_ALBEDO
 from support.configs import mechanism_config
 
@@ -50,14 +51,8 @@ def straight_rays(config: Config) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return q, p, o
 
 
-def _tilted_normal(o: np.ndarray, tilt_deg: float) -> np.ndarray:
-    """The plate's normal: ``-o`` turned by ``tilt_deg`` about an axis perpendicular to the ray."""
-    side = np.cross(o, [0.0, 0.0, 1.0])
-    side = side / np.linalg.norm(side)
-    t = math.radians(tilt_deg)
-    return -math.cos(t) * o + math.sin(t) * side
-
-
+#: The disks' axis of the straight robot, world frame: a plate leans along it.
+Z_STRAIGHT = np.array([0.0, 0.0, 1.0])
 APPROACH_FROM_MM = 6.0
 APPROACH_MM_S = 20.0
 
@@ -81,7 +76,7 @@ def plates(config: Config, gaps_mm: Sequence[float | None], *, albedo: float = T
         if g is None:
             continue
         start = float(g) if from_mm is None else max(float(from_mm), float(g))
-        surfaces.append(MovingPlate(p[u], _tilted_normal(o[u], tilt_deg),
+        surfaces.append(MovingPlate(p[u], tilted_normal(o[u], Z_STRAIGHT, math.radians(tilt_deg)),
                                     (lambda t, g=float(g), s=start: max(g, s - speed_mm_s * t)),
                                     radius_mm=radius_mm, albedo=albedo, direction=o[u]))
     return World(tuple(surfaces))

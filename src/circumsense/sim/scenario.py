@@ -179,8 +179,12 @@ class ApproachSchedule:
         return out
 
 
-def _tilted_normal(o: FloatArray, z_disk: FloatArray, tilt_rad: float) -> FloatArray:
-    """``-o`` rotated by ``tilt_rad`` about ``o × z_disk`` (Rodrigues)."""
+def tilted_normal(o: FloatArray, z_disk: FloatArray, tilt_rad: float) -> FloatArray:
+    """The normal of a plate facing a unit, tilted: ``-o`` rotated by ``tilt_rad`` about ``o × z_disk``
+    (Rodrigues), so the plate leans along the robot's axis; the ray meets it at ``cos(tilt_rad)``.
+
+    ``o`` is the unit's sensing direction and ``z_disk`` its disk's axis, world frame, unit vectors.
+    """
     n = -o
     if tilt_rad == 0.0:
         return n
@@ -243,7 +247,7 @@ def demo_scenario(config: Config, seed: int, far_mm: float = 6.0, near_range_mm:
         p, o = layout.rays_world(T)
         anchors[i] = p[a.unit]
         directions[i] = o[a.unit]
-        normals[i] = _tilted_normal(o[a.unit], T[layout.ring_of_unit[a.unit], :3, 2], tilt_rad)
+        normals[i] = tilted_normal(o[a.unit], T[layout.ring_of_unit[a.unit], :3, 2], tilt_rad)
     schedule = ApproachSchedule(tuple(approaches), period_s, anchors, directions, normals, radius_mm=plate_radius_mm,
                                 track_unit=track_unit)
     return World((schedule,)), motion, schedule

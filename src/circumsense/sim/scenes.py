@@ -49,7 +49,7 @@ from circumsense.kinematics import Robot
 from circumsense.messages import FloatArray
 from circumsense.sensing import SensorLayout
 from circumsense.sim.motion import Motion, StraightTrajectory
-from circumsense.sim.scenario import _tilted_normal, demo_scenario
+from circumsense.sim.scenario import demo_scenario, tilted_normal
 from circumsense.sim.world import TISSUE_ALBEDO, MovingPlate, World, cast_plane
 
 SCENES = ("demo", "plate", "tube", "stage")
@@ -382,7 +382,7 @@ def build_scene(config: Config, spec: SceneSpec, seed: int, *, rate_hz: float | 
             def standoff(t_s: float) -> float:
                 return gap
         z_disk = T0[layout.ring_of_unit[u], :3, 2]
-        normal = _tilted_normal(o0[u], z_disk, math.radians(spec.tilt_deg or 0.0))
+        normal = tilted_normal(o0[u], z_disk, math.radians(spec.tilt_deg or 0.0))
         plate = MovingPlate(anchor_mm=p0[u], normal=normal, standoff_mm=standoff, radius_mm=PLATE_RADIUS_MM,
                             albedo=albedo, direction=o0[u])
         return Scene(spec, World((plate,)), motion, commands)

@@ -41,7 +41,7 @@ from circumsense.pipeline import Pipeline
 from circumsense.sensing import SensorLayout
 from circumsense.session import SourceDefaults, Step
 from circumsense.sim.motion import Motion, StraightTrajectory
-from circumsense.sim.scenario import Approach, ApproachSchedule, _tilted_normal
+from circumsense.sim.scenario import Approach, ApproachSchedule, tilted_normal
 from circumsense.sim.source import SimFrameSource, SimSource
 from circumsense.sim.world import TISSUE_ALBEDO, World
 
@@ -63,7 +63,7 @@ def _schedule(config: Config, approaches: list[Approach], period_s: float, albed
     T = motion.T_world_disk(0.0, list(layout.disks))
     p, o = layout.rays_world(T)
     idx = [a.unit for a in approaches]
-    normals = np.array([_tilted_normal(o[u], T[layout.ring_of_unit[u], :3, 2], math.radians(tilt_deg))
+    normals = np.array([tilted_normal(o[u], T[layout.ring_of_unit[u], :3, 2], math.radians(tilt_deg))
                         for u in idx]).reshape(-1, 3)
     schedule = ApproachSchedule(tuple(approaches), period_s, p[idx], o[idx], normals, radius_mm=4.0, albedo=albedo)
     return World((schedule,)), motion, schedule

@@ -41,7 +41,7 @@ from circumsense.session import Step
 from circumsense.sim.electronics import ElectronicsParams
 from circumsense.sim.motion import Motion, StraightTrajectory
 from circumsense.sim.optics import RadiometricResponse
-from circumsense.sim.scenario import _tilted_normal
+from circumsense.sim.scenario import tilted_normal
 from circumsense.sim.source import SimFrameSource, SimSource
 from circumsense.sim.world import TISSUE_ALBEDO, MovingPlate, World
 
@@ -92,7 +92,7 @@ def _world(config: Config, gaps_mm: np.ndarray, tilt_rad: float, albedo: float) 
         w = min((t_s - i * HOLD_S) / RAMP_S, 1.0)
         return float(gaps_mm[i] if i == 0 else gaps_mm[i - 1] + w * (gaps_mm[i] - gaps_mm[i - 1]))
 
-    plates = tuple(MovingPlate(anchor_mm=p[u], normal=_tilted_normal(o[u], T[layout.ring_of_unit[u], :3, 2], tilt_rad),
+    plates = tuple(MovingPlate(anchor_mm=p[u], normal=tilted_normal(o[u], T[layout.ring_of_unit[u], :3, 2], tilt_rad),
                                standoff_mm=standoff, radius_mm=4.0, albedo=albedo, direction=o[u])
                    for u in range(layout.n_units))
     return World(plates)

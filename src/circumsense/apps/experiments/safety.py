@@ -33,8 +33,6 @@ from dataclasses import dataclass
 from functools import cache
 from typing import Any
 
-import numpy as np
-
 from circumsense import session
 from circumsense.apps.experiments import faults
 from circumsense.apps.experiments.base import ExperimentContext, SectionResult, md_table
@@ -46,6 +44,7 @@ from circumsense.pipeline import Pipeline
 from circumsense.sensing import SensorLayout
 from circumsense.session import Step
 from circumsense.sim.motion import Motion, StraightTrajectory
+from circumsense.sim.scenario import tilted_normal
 from circumsense.sim.source import SimFrameSource, SimSource
 from circumsense.sim.world import TISSUE_ALBEDO, MovingPlate, World
 
@@ -126,13 +125,6 @@ class _Counter:
         return None
 
 
-def _tilted_normal(o: np.ndarray, z_disk: np.ndarray, tilt_deg: float) -> np.ndarray:
-    side = np.cross(o, z_disk)
-    side /= np.linalg.norm(side)
-    t = math.radians(tilt_deg)
-    return -math.cos(t) * o + math.sin(t) * side
-
-
 @cache
 def _calibration(config: Config, seed: int) -> Calibration:
     return _sim(config, World(), seed).stage_calibration()[1]
@@ -150,7 +142,7 @@ def run_cell(config: Config, cell: Cell, unit: int = 0) -> dict[str, Any]:
     layout = SensorLayout.from_config(config)
     T = robot.T_world_disk(robot.straight_cable_lengths(), layout.disks)
     p, o = layout.rays_world(T)
-    normal = _tilted_normal(o[unit], T[layout.ring_of_unit[unit], :3, 2], cell.tilt_deg)
+    normal = tilted_normal(o[unit], T[layout.ring_of_unit[unit], :3, 2], math.radians(cell.tilt_deg))
     plate = MovingPlate(p[unit], normal, cell.standoff, radius_mm=3.0, albedo=cell.albedo, direction=o[unit])
     sim = _sim(config, World((plate,)), cell.seed)
     counter = _Counter(unit, config.zones.intrusion_mm, config.zones.warning_mm)
