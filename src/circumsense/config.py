@@ -87,6 +87,14 @@ class ZoneConfig:
     max_age_s: float = 2.0
     hysteresis_mm: float = 0.1  #: a zone is left only once the gap exceeds its threshold by this much
     release_samples: int = 3  #: ... for this many consecutive samples (minimum dwell on the way out)
+    #: The fastest the tissue and a unit may close on each other that the zones must keep up with, mm/s:
+    #: the thresholds are entered this speed x the fast path's lag early (0: at the thresholds).
+    max_approach_mm_s: float = 0.0
+
+    def lead_mm(self, fast_window: int, rate_hz: float) -> float:
+        """How far before each threshold a zone is entered, mm: ``max_approach_mm_s`` times the lag of
+        the fast path's running median on an approach, ``(fast_window - 1) / 2`` frames."""
+        return self.max_approach_mm_s * 0.5 * (fast_window - 1) / rate_hz
 
 
 @dataclass(frozen=True)
@@ -420,6 +428,7 @@ def config_from_dict(doc: dict[str, Any], file: str = "<dict>", base_dir: Path |
         max_age_s=zr.number("max_age_s", zd.max_age_s, minimum=0.0, strict_min=True, maximum=3600.0),
         hysteresis_mm=zr.number("hysteresis_mm", zd.hysteresis_mm, minimum=0.0, maximum=5.0),
         release_samples=zr.integer("release_samples", zd.release_samples, minimum=1, maximum=1000),
+        max_approach_mm_s=zr.number("max_approach_mm_s", zd.max_approach_mm_s, minimum=0.0, maximum=10_000.0),
     )
     zr.check_unknown()
     health = _health_from(file, doc)

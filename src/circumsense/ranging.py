@@ -30,8 +30,9 @@ def curve_sign(curves: Curves) -> FloatArray:
     return np.where(curves.rising, 1.0, -1.0)
 
 
-def reading_at_or_nearer(curves: Curves, gap_mm: float) -> FloatArray:
-    """Per unit, the signed reading ``t`` with ``gap(V) <= gap_mm  <=>  sign V >= t``, shape (n_units,).
+def reading_at_or_nearer(curves: Curves, gap_mm: float | FloatArray) -> FloatArray:
+    """Per unit, the signed reading ``t`` with ``gap(V) <= gap_mm  <=>  sign V >= t``, shape (n_units,)
+    (``gap_mm`` one gap for every unit, or one per unit).
 
     With the ranging's conventions at the band's edges (beyond the near edge is contact, gap 0;
     beyond the far edge is out of range): inside the band it is ``sign V(gap_mm)``; nearer than the

@@ -77,7 +77,7 @@ def configs(draw: st.DrawFn) -> Config:
         ranging=RangingConfig(max_distance_mm=warning + draw(_pos(0.1, 5.0))),
         zones=ZoneConfig(intrusion_mm=intrusion, warning_mm=warning, stale_s=draw(_pos(0.001, 1.0)),
                          max_age_s=draw(_pos(0.1, 10.0)), hysteresis_mm=draw(st.floats(0, 0.19)),
-                         release_samples=draw(st.integers(1, 20))),
+                         release_samples=draw(st.integers(1, 20)), max_approach_mm_s=draw(st.floats(0, 500))),
         health=HealthConfig(enabled=draw(st.booleans()), rail_low_counts=draw(st.floats(0, 5)),
                             rail_high_counts=draw(st.floats(900, 1023)), rail_samples=draw(st.integers(1, 9)),
                             rail_high_samples=draw(st.integers(1, 9)), stuck_samples=draw(st.integers(2, 50)),

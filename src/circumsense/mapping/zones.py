@@ -135,6 +135,9 @@ NEAR_EVIDENCE_HOLD_S = 0.05
 #: at the simulator's spike rate) passes a median of 3 and, on tissue held still past the darkest
 #: tissue's peak level, would latch INTRUSION for as long as the tissue stays; it cannot pass a median of 5.
 NEAR_MEDIAN_WINDOW = 5
+#: With ``zones.max_approach_mm_s``: the near field counts a reading as having reached the darkest
+#: tissue's peak once it is within this many frames' travel of it (the median of 5 needs 3 samples).
+NEAR_SKIP_FRAMES = 3
 
 # Why each unit has its zone: a code per unit per frame, the text from this table (health reasons
 # and the dwell's are added by the rule). The first four are the unknown reasons.
@@ -174,12 +177,16 @@ class ZoneRule:
             """The darkest tissue's signed reading where the calibration target reads ``signed_cal``."""
             return np.asarray(floor + s_min * (signed_cal - floor), dtype=np.float64)
 
-        self._thr_w = darkest(reading_at_or_nearer(curves, zones.warning_mm))
-        self._thr_i = darkest(reading_at_or_nearer(curves, zones.intrusion_mm))
-        self._thr_w_exit = darkest(reading_at_or_nearer(curves, zones.warning_mm + h))
-        self._thr_i_exit = darkest(reading_at_or_nearer(curves, zones.intrusion_mm + h))
+        # Approaches up to zones.max_approach_mm_s: each threshold is entered (and left) as far before it
+        # as the tissue travels during the fast path's lag (docs/safety.md, "How fast").
+        self.lead_mm = lead = zones.lead_mm(config.filter.fast_window, config.rate_hz)
+        warning_mm, intrusion_mm = zones.warning_mm + lead, zones.intrusion_mm + lead
+        self._thr_w = darkest(reading_at_or_nearer(curves, warning_mm))
+        self._thr_i = darkest(reading_at_or_nearer(curves, intrusion_mm))
+        self._thr_w_exit = darkest(reading_at_or_nearer(curves, warning_mm + h))
+        self._thr_i_exit = darkest(reading_at_or_nearer(curves, intrusion_mm + h))
         #: Where an out-of-range reading proves the gap beyond the warning distance.
-        self.out_of_range_is_safe: BoolArray = curves.gap_far_mm > zones.warning_mm
+        self.out_of_range_is_safe: BoolArray = curves.gap_far_mm > warning_mm
         self.calibrated: BoolArray = curves.ok
         # The near branch: a reading below the peak may come from either side of it.
         offsets = np.repeat([r.optical_offset_mm for r in config.rings], [r.n_units for r in config.rings])
@@ -194,6 +201,14 @@ class ZoneRule:
         floor_scale = t.reflectance_min_rel * tilt_cos ** NEAR_FLOOR_TILT_EXPONENT
         #: Signed reading at which the darkest, most tilted tissue may be at (or past) its peak.
         self.near_cross = floor + NEAR_CROSS_MARGIN * peak_scale * (peak - floor)
+        if zones.max_approach_mm_s > 0.0:
+            # A fast approach crosses the peak between samples: the running median of the near field may
+            # never show it. Whatever comes within NEAR_SKIP_FRAMES frames' travel of the darkest tissue's
+            # peak may be past it by the time the median shows the fall.
+            travel_mm = NEAR_SKIP_FRAMES * zones.max_approach_mm_s / config.rate_hz
+            peak_gap = np.where(measured, curves.peak_gap_mm, zones.intrusion_mm)
+            skip = darkest(reading_at_or_nearer(curves, peak_gap + travel_mm))
+            self.near_cross = np.fmin(self.near_cross, skip)
         #: Signed reading below which no tissue in the range can be on the near branch.
         self.near_proof = floor + NEAR_PROOF_MARGIN * floor_scale * (contact - floor)
         self._near_fall = NEAR_FALL_FRAC * np.abs(peak - floor)

@@ -8,8 +8,9 @@ against the simulator's truth:
   reading falls again toward contact;
 - reflectance across the configuration's ``[tissue]`` range (albedo 0.2-0.6 against the 0.35
   calibration target by default) and tilt 0, 30 and 45 degrees: tissue unlike the calibration target;
-- a plate held still from the first frame (start-up against tissue), approaching from 4 mm and
-  retreating to 4 mm at 1 and 20 mm/s, on two seeds (different units: gains, dark levels, noise).
+- a plate held still from the first frame (start-up against tissue), approaching from 4 mm (after
+  0.5 s there, past the ring's start) and retreating to 4 mm at 1 and 20 mm/s, on two seeds
+  (different units: gains, dark levels, noise).
 
 Each run puts one plate in front of one unit (the others see nothing) and calibrates the units on
 their own simulated stage (from contact, as ``circumsense demo`` does). Counted for the plated unit,
@@ -29,9 +30,11 @@ frame by frame against its true gap at that frame:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import cache
 from typing import Any
+
+import numpy as np
 
 from circumsense import session
 from circumsense.apps.experiments import faults
@@ -52,8 +55,17 @@ GAPS_MM = (0.0, 0.1, 0.2, 0.3, 0.5, 0.7, 1.0, 1.3, 1.6, 2.0, 2.5, 3.0)
 TILTS_DEG = (0.0, 30.0, 45.0)
 FAR_MM = 4.0  #: where approaches start and retreats end
 HOLD_S = 1.0  #: static runs, and the hold at the end of an approach / the start of a retreat
+#: An approach starts after the plate has waited this long at FAR_MM: the ring has passed its start
+#: (the 16-frame fingerprint check, full filters) and the approach meets a unit that reports. (Started
+#: at the first frame, a 20 mm/s approach crossed the warning distance at 0.1 s, while every unit was
+#: still unknown, and the audit's fast approaches tested the start-up, not the approach.)
+LEAD_S = 0.5
 #: The faults the audit runs too (the optical and connector faults of a unit that lies).
 AUDITED_FAULTS = (*faults.SENSOR_KINDS, *faults.HOST_KINDS)
+#: Approach speeds of the speed-limit runs, mm/s, and where their price's slow approaches start, mm.
+SPEEDS_MM_S = (20.0, 35.0, 50.0, 100.0)
+SPEED_GAPS_MM = (0.1, 0.5)  #: where those approaches end: at contact (past the peak) and just past it
+PRICE_FROM_MM = 6.0
 MOTIONS: tuple[tuple[str, float], ...] = (("static", 0.0), ("approaching", 1.0), ("approaching", 20.0),
                                          ("retreating", 1.0), ("retreating", 20.0))
 
@@ -80,20 +92,22 @@ class Cell:
     motion: str
     speed_mm_s: float
     seed: int
+    far_mm: float = FAR_MM  #: where an approach starts and a retreat ends
 
     def standoff(self, t_s: float) -> float:
         """The plate's true distance from its unit at ``t_s``, mm."""
         if self.motion == "static":
             return self.gap_mm
         if self.motion == "approaching":
-            return max(self.gap_mm, FAR_MM - self.speed_mm_s * t_s)
-        return min(FAR_MM, self.gap_mm + self.speed_mm_s * max(0.0, t_s - HOLD_S))
+            return max(self.gap_mm, self.far_mm - self.speed_mm_s * max(0.0, t_s - LEAD_S))
+        return min(self.far_mm, self.gap_mm + self.speed_mm_s * max(0.0, t_s - HOLD_S))
 
     @property
     def duration_s(self) -> float:
         if self.motion == "static":
             return HOLD_S
-        return abs(FAR_MM - self.gap_mm) / self.speed_mm_s + HOLD_S
+        lead = LEAD_S if self.motion == "approaching" else 0.0
+        return lead + abs(self.far_mm - self.gap_mm) / self.speed_mm_s + HOLD_S
 
 
 class _Counter:
@@ -103,8 +117,9 @@ class _Counter:
 
     def __init__(self, unit: int, intrusion_mm: float, warning_mm: float) -> None:
         self.unit, self.intrusion_mm, self.warning_mm = unit, intrusion_mm, warning_mm
-        self.frames = self.false_safe = self.under_severity = self.unknown = 0
-        self.beyond_warning = self.false_warning = 0
+        self.frames = self.false_safe = self.under_severity = self.unknown = self.safe_in_intrusion = 0
+        self.beyond_warning = self.false_warning = self.beyond_not_safe = 0
+        self.safe_down_to_mm = math.inf  # the smallest true gap the unit was reported safe at
 
     def on_step(self, step: Step) -> None:
         if step.frame is None or step.update is None or step.truth is None:
@@ -112,12 +127,16 @@ class _Counter:
         truth = float(step.truth.gap_mm[self.unit])
         zone = int(step.update.zones[self.unit])
         self.frames += 1
+        if zone == Zone.SAFE:
+            self.safe_down_to_mm = min(self.safe_down_to_mm, truth)
         if truth <= self.warning_mm:
             self.false_safe += zone == Zone.SAFE
         else:
             self.beyond_warning += 1
             self.false_warning += zone in (Zone.WARNING, Zone.INTRUSION)
+            self.beyond_not_safe += zone != Zone.SAFE
         if truth <= self.intrusion_mm:
+            self.safe_in_intrusion += zone == Zone.SAFE
             self.under_severity += zone == Zone.WARNING
             self.unknown += zone == Zone.UNKNOWN
 
@@ -152,7 +171,44 @@ def run_cell(config: Config, cell: Cell, unit: int = 0) -> dict[str, Any]:
             "speed_mm_s": cell.speed_mm_s, "seed": cell.seed, "unit": unit, "frames": counter.frames,
             "false_safe_frames": counter.false_safe, "under_severity_frames": counter.under_severity,
             "unknown_frames": counter.unknown, "beyond_warning_frames": counter.beyond_warning,
-            "false_warning_frames": counter.false_warning}
+            "false_warning_frames": counter.false_warning, "safe_in_intrusion_frames": counter.safe_in_intrusion,
+            "beyond_warning_not_safe_frames": counter.beyond_not_safe,
+            "safe_down_to_mm": counter.safe_down_to_mm if math.isfinite(counter.safe_down_to_mm) else None}
+
+
+def speed_limits(config: Config, quick: bool, seed: int) -> dict[str, Any]:
+    """How fast an approach the zones keep up with: the darkest, most tilted tissue of ``[tissue]`` (where
+    the thresholds sit at their own distances, with no margin) approaching to contact at each of
+    :data:`SPEEDS_MM_S`, with ``zones.max_approach_mm_s`` as configured and set to that speed; and what
+    the setting costs: the smallest true gap a unit still reports safe at on a slow (1 mm/s) approach from
+    6 mm, of calibration tissue and of the darkest tissue (median over the ring's units; None: never safe,
+    where the lead takes the warning distance past the end of the calibrated band)."""
+    seeds = (seed,) if quick else (seed, seed + 1)
+    dark, tilt = albedos(config, quick=True)[0], tilts(config, quick=True)[-1]
+    rows = []
+    for speed in SPEEDS_MM_S:
+        for setting in dict.fromkeys((config.zones.max_approach_mm_s, speed)):
+            cfg = replace(config, zones=replace(config.zones, max_approach_mm_s=setting))
+            for gap in SPEED_GAPS_MM:
+                runs = [run_cell(cfg, Cell(gap, dark, tilt, "approaching", speed, s), unit=u)
+                        for s in seeds for u in range(config.n_units)]
+                rows.append({"speed_mm_s": speed, "gap_mm": gap, "max_approach_mm_s": setting,
+                             "lead_mm": cfg.zones.lead_mm(cfg.filter.fast_window, cfg.rate_hz), "runs": len(runs),
+                             **{k: sum(r[k] for r in runs) for k in ("false_safe_frames", "safe_in_intrusion_frames",
+                                                                     "under_severity_frames", "unknown_frames")}})
+    price = []
+    for setting in dict.fromkeys((config.zones.max_approach_mm_s, *SPEEDS_MM_S)):
+        cfg = replace(config, zones=replace(config.zones, max_approach_mm_s=setting))
+        row: dict[str, Any] = {"max_approach_mm_s": setting,
+                               "lead_mm": cfg.zones.lead_mm(cfg.filter.fast_window, cfg.rate_hz)}
+        for name, albedo, tilt_deg in (("calibration_tissue", TISSUE_ALBEDO, 0.0), ("darkest_tissue", dark, tilt)):
+            runs = [run_cell(cfg, Cell(0.5, albedo, tilt_deg, "approaching", 1.0, seed, far_mm=PRICE_FROM_MM),
+                             unit=u) for u in range(config.n_units)]
+            safe_to = [math.inf if r["safe_down_to_mm"] is None else r["safe_down_to_mm"] for r in runs]
+            median = float(np.median(safe_to))
+            row[f"{name}_safe_down_to_mm"] = median if math.isfinite(median) else None  # None: never safe
+        price.append(row)
+    return {"approaches": rows, "warning_distance": price, "albedo": dark, "tilt_deg": tilt}
 
 
 def cells(config: Config, quick: bool, seed: int) -> list[Cell]:
@@ -183,10 +239,15 @@ def audit(config: Config, quick: bool, seed: int, progress: Any = None) -> dict[
         beyond = sum(r["beyond_warning_frames"] for r in mine)
         price[f"{a:g}"] = sum(r["false_warning_frames"] for r in mine) / beyond if beyond else math.nan
     return {**total, "false_warning_fraction": price, "cells": rows, "faults": fault_rows,
+            "speed": speed_limits(config, quick, seed),
             "cells_with_false_safe": sum(r["false_safe_frames"] > 0 for r in rows),
             "tissue": {"reflectance_min_rel": config.tissue.reflectance_min_rel,
                        "reflectance_max_rel": config.tissue.reflectance_max_rel,
                        "max_tilt_deg": config.tissue.max_tilt_deg}}
+
+
+def _mm(value: float | None) -> str:
+    return "never" if value is None else f"{value:.2f}"
 
 
 def run(ctx: ExperimentContext) -> SectionResult:
@@ -210,5 +271,18 @@ def run(ctx: ExperimentContext) -> SectionResult:
               ["unknown (truth within intrusion)", res["unknown_frames"]],
               ["frames", res["frames"]]]),
           "The price: of the frames whose true gap is beyond the warning distance, the share reported "
-          "warning or intrusion, per albedo:", "", md_table(["albedo", "false warning fraction"], rows)]
+          "warning or intrusion, per albedo:", "", md_table(["albedo", "false warning fraction"], rows),
+          "", f"How fast: the darkest tissue (albedo {res['speed']['albedo']:g}, {res['speed']['tilt_deg']:g} deg) "
+          "approaching to 0.1 and 0.5 mm, with `zones.max_approach_mm_s` as configured and set to the speed:", "",
+          md_table(["speed mm/s", "to mm", "max_approach_mm_s", "lead mm", "runs", "false safe",
+                    "safe within intrusion", "under severity"],
+                   [[r["speed_mm_s"], r["gap_mm"], r["max_approach_mm_s"], f"{r['lead_mm']:.2f}", r["runs"],
+                     r["false_safe_frames"],
+                     r["safe_in_intrusion_frames"], r["under_severity_frames"]] for r in res["speed"]["approaches"]]),
+          "", "Its price: on a 1 mm/s approach from 6 mm, the smallest true gap still reported safe (median of "
+          "the units; never: the warning distance plus the lead lies beyond the calibrated band):",
+          "", md_table(["max_approach_mm_s", "lead mm", "calibration tissue safe down to mm",
+                        "darkest tissue safe down to mm"],
+                       [[r["max_approach_mm_s"], f"{r['lead_mm']:.2f}", _mm(r["calibration_tissue_safe_down_to_mm"]),
+                         _mm(r["darkest_tissue_safe_down_to_mm"])] for r in res["speed"]["warning_distance"]])]
     return SectionResult(results={"safety": res}, report_md="\n".join(md) + "\n")
