@@ -82,6 +82,9 @@ from circumsense.ranging import curve_sign, reading_at_or_nearer
 
 log = logging.getLogger("circumsense.health")
 
+#: Weight of each frame in a unit's smoothed dark level, which its dark reference follows down (a time
+#: constant of 16 frames: the reference sits ~0.2 counts below the level's mean, not at its noise's floor).
+DARK_FOLLOW_ALPHA = 1.0 / 16.0
 #: Set bits of every 16-bit history of the probe check (a popcount table).
 _POPCOUNT = np.array([bin(i).count("1") for i in range(1 << 16)], dtype=np.int64)
 #: A unit's last change "never" happened: far in the future, so it is never called stuck.
@@ -159,7 +162,9 @@ class HealthMonitor:
         self._led_bad = self._dark_bad = self._none
         self._led_stays_on = False
         self.shared_line = config.led_line == "shared"  #: every LED on one line, one current for the line
-        # Each unit's dark level (LED off) over the session's first frames, its reference afterwards.
+        # Each unit's dark level (LED off) over the session's first frames, its reference afterwards; the
+        # reference then follows the unit's smoothed dark level down (light there at start, since gone).
+        self._dark_smooth: FloatArray = np.full(n, np.nan)
         self._dark_ref_sum = np.zeros(n)
         self._dark_ref_frames = np.zeros(n, dtype=np.int64)
         self._dark_ref: FloatArray = np.full(n, np.nan)  # NaN until the unit's own frames have made it
@@ -334,9 +339,10 @@ class HealthMonitor:
         return bad
 
     def _dark_level(self, dark: FloatArray) -> None:
-        """The dark-level check (module docstring): a unit whose LED-off conversion moved from its start-up
-        level by more than ``h.dark_shift_max_counts``, the ring's common change taken out, for
-        ``h.dark_shift_frames`` frames in a row."""
+        """The dark-level check (module docstring): a unit whose LED-off conversion moved from its reference
+        (its level over the first frames, following its smoothed level down afterwards) by more than
+        ``h.dark_shift_max_counts``, the ring's common change taken out, for ``h.dark_shift_frames`` frames
+        in a row."""
         h = self.h
         if self._dark_ref_pending:
             # each unit's reference from its own present, not bright frames: one unit missing or bright
@@ -349,6 +355,14 @@ class HealthMonitor:
                 self._dark_ref = np.where(done, self._dark_ref_sum / np.maximum(self._dark_ref_frames, 1),
                                           self._dark_ref)
                 self._dark_ref_pending = bool(np.isnan(self._dark_ref).any())
+        # Less light than the reference was taken in (a lamp on the ring at start, the robot then inserted)
+        # is not a fault: the reference follows the smoothed level down, never up. A detector stuck at a
+        # constant current *below* its dark level is then followed too; above it, it is still caught.
+        usable = np.isfinite(dark) & (dark < h.dark_max_counts) & np.isfinite(self._dark_ref)
+        smooth = np.where(np.isnan(self._dark_smooth), self._dark_ref,
+                          self._dark_smooth + DARK_FOLLOW_ALPHA * (dark - self._dark_smooth))
+        self._dark_smooth = np.where(usable, smooth, self._dark_smooth)
+        self._dark_ref = np.fmin(self._dark_ref, self._dark_smooth)
         d = dark - self._dark_ref  # NaN where the unit has no reference yet: no verdict, not in the median
         # each ring's median change, NaN (missing, or a shorter ring's padding) left out: one sort of a
         # (rings, largest ring) table, the NaNs sorted last
@@ -523,7 +537,8 @@ class HealthMonitor:
                           f"{h.dark_max_counts:.0f} (ambient light, a stuck detector, or an input held high)")
             elif self._dark_moved[u] and self._last_dark is not None:
                 reason = (f"dark level moved: {self._last_dark[u]:.0f} counts with the LED off against "
-                          f"{self._dark_ref[u]:.0f} at start ({self._dark_shift[u]:+.0f} with the ring's common "
+                          f"{self._dark_ref[u]:.0f}, its lowest this session ({self._dark_shift[u]:+.0f} with the "
+                          f"ring's common "
                           f"change taken out, more than {h.dark_shift_max_counts:g}): a detector stuck at a "
                           "constant current, or light on this unit alone")
             elif rail[u]:

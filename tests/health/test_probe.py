@@ -324,3 +324,28 @@ def test_one_unit_missing_or_bright_from_power_on_leaves_the_others_dark_level_c
         bad = mon.check(k / 100, k, reading, reading, np.isfinite(reading), dark + 35.0, dark, np.full(n, 58.0))
     assert bad[0] and "dark level moved" in mon.reasons()[0]
     assert not bad[1] and not bad[2]
+
+
+def test_light_on_the_ring_at_start_only_does_not_keep_its_units_unknown() -> None:
+    """The robot started on the bench under a lamp (30-200 counts, unevenly, in the first frames) and then
+    inserted: the dark references were taken in that light. Less light than the reference is no fault, so
+    each reference follows its unit's dark level down and every unit recovers (review: all four stayed
+    unknown to the end). A detector of unit 1 stuck 20 counts above its dark level later is still caught."""
+    mon = HealthMonitor(CONFIG, _curves(_calibration()))
+    n = CONFIG.n_units
+    rng = np.random.default_rng(11)
+    base = np.array([9.0, 12.0, 5.0, 14.0])[:n]
+    lamp = np.array([120.0, 60.0, 30.0, 200.0])[:n]
+    flagged = []
+    for k in range(300):
+        dark = base + (lamp if k < 16 else 0.0) + rng.normal(0, 1.0, n)
+        if k >= 200:
+            dark[1] = base[1] + 20.0 + rng.normal(0, 1.0)
+        reading = np.full(n, 2.0) + rng.normal(0, 1.0, n)
+        bad = mon.check(k / 100, k, reading, reading, np.isfinite(reading), dark + 35.0, dark, np.full(n, 58.0))
+        flagged.append(bad.copy())
+    f = np.array(flagged)
+    assert f[16:40].any(), "the lamp's going is a move of the dark level: flagged first"
+    assert not f[120:200].any(), np.argwhere(f[120:200])
+    assert f[205:, 1].all() and not f[205:, [0, 2, 3]].any()
+    assert "its lowest this session" in mon.reasons()[1]
