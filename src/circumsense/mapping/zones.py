@@ -206,7 +206,7 @@ class ZoneRule:
             # never show it. Whatever comes within NEAR_SKIP_FRAMES frames' travel of the darkest tissue's
             # peak may be past it by the time the median shows the fall.
             travel_mm = NEAR_SKIP_FRAMES * zones.max_approach_mm_s / config.rate_hz
-            peak_gap = np.where(measured, curves.peak_gap_mm, zones.intrusion_mm)
+            peak_gap = np.where(measured, curves.peak_gap_mm, curves.gap_near_mm)  # unmeasured: the band's edge
             skip = darkest(reading_at_or_nearer(curves, peak_gap + travel_mm))
             self.near_cross = np.fmin(self.near_cross, skip)
         #: Signed reading below which no tissue in the range can be on the near branch.
