@@ -3,7 +3,9 @@
 A kernel is a plain Python function over numpy arrays that numba compiles to machine code (cached on
 disk, so a later process loads it). Without numba, with ``CIRCUMSENSE_NO_COMPILE`` set, or should
 numba fail anywhere, the caller's numpy code runs instead; a failure says why in one warning.
-Used by :mod:`circumsense.mapping.zone_kernel` and :mod:`circumsense.health_kernel`.
+Used by :mod:`circumsense.mapping.zone_kernel`, :mod:`circumsense.health_kernel`,
+:mod:`circumsense.ranging_kernel`, :mod:`circumsense.filtering.filter_kernel` and
+:mod:`circumsense.kinematics.pose_kernel`.
 """
 
 from __future__ import annotations
@@ -21,17 +23,17 @@ def compile_disabled() -> bool:
     return os.environ.get("CIRCUMSENSE_NO_COMPILE", "") not in ("", "0")
 
 
-def jit(fn: Callable[..., None]) -> Callable[..., None] | None:
+def jit(fn: Callable[..., Any]) -> Callable[..., Any] | None:
     """``fn`` compiled lazily by numba (the machine code cached on disk), or None without numba."""
     try:
         import numba
     except ImportError:
         return None
-    compiled: Callable[..., None] = numba.njit(cache=True, nogil=True)(fn)
+    compiled: Callable[..., Any] = numba.njit(cache=True, nogil=True)(fn)
     return compiled
 
 
-def build_kernel(fn: Callable[..., None], what: str, *warm_up: Any) -> Callable[..., None] | None:
+def build_kernel(fn: Callable[..., Any], what: str, *warm_up: Any) -> Callable[..., Any] | None:
     """``fn`` compiled and run once on ``warm_up`` (scratch arrays of the types the caller passes), so
     that the compiler runs now and not on a frame; None without numba, or should numba fail (no
     writable cache directory, a compile error), with a warning naming ``what``."""

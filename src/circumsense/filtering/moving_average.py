@@ -144,7 +144,9 @@ def ma_push(state: MovingAverageState, x: FloatArray, valid: BoolArray) -> Float
     state.head = push(state.buffer, head, x, valid)
     state.steps_since_recompute += 1
     if state.steps_since_recompute >= state.window:
-        state.total = state.buffer.sum(axis=1)
+        # summed left to right (an accumulation's last column): one order of the additions, which the compiled
+        # step (circumsense.filtering.filter_kernel) repeats exactly
+        state.total = np.add.accumulate(state.buffer, axis=1)[:, -1]
         state.steps_since_recompute = 0
     if state.count_min < state.window:  # warm-up: some window is not full yet
         state.count = np.where(valid, np.minimum(state.count + 1, state.window), state.count)

@@ -17,12 +17,14 @@ trade-offs between the orders are in docs/filtering.md.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from circumsense.config import FilterConfig
 from circumsense.errors import ConfigError, FrameError
+from circumsense.filtering import filter_kernel
 from circumsense.filtering.moving_average import (
     MovingAverageState,
     ma_init,
@@ -107,12 +109,29 @@ def filter_push(state: FilterState, x: FloatArray, valid: BoolArray) -> tuple[Fl
 
     For a caller that already holds the mask (the pipeline also feeds it to the fast path).
     """
+    kernel = filter_kernel.KERNEL
+    if kernel is not None:  # the same step compiled, channel by channel (circumsense.filtering.filter_kernel)
+        return _push_compiled(kernel, state, x, valid)
     if state.order == "reject_first":
         cleaned, rejected = tukey_push(state.reject, x, valid)
         y = ma_push(state.average, cleaned, valid)
     else:
         averaged = ma_push(state.average, x, valid)
         y, rejected = tukey_push(state.reject, averaged, valid)
+    return y, rejected
+
+
+def _push_compiled(kernel: Any, state: FilterState, x: FloatArray, valid: BoolArray) -> tuple[FloatArray, BoolArray]:
+    """:func:`filter_push` by :data:`circumsense.filtering.filter_kernel.KERNEL` (the state updated in place)."""
+    ma, tk = state.average, state.reject
+    n = x.shape[0]
+    y, rejected = np.empty(n), np.empty(n, dtype=bool)
+    ma.head, ma.steps_since_recompute, ma.count_min, tk.head, tk.all_full = kernel(
+        state.order == "reject_first", np.ascontiguousarray(x), np.ascontiguousarray(valid),
+        ma.buffer, ma.head, ma.count, ma.total, ma.steps_since_recompute, ma.count_min,
+        tk.buffer, tk.head, tk.count, tk.all_full, tk.last, tk.q_lo, tk.q_hi, tk.q_t, tk.k, tk.iqr_floor,
+        tk.replacement == "hold",
+        np.empty(tk.window), np.empty(n), y, rejected)
     return y, rejected
 
 
@@ -145,6 +164,7 @@ class StreamingFilter:
         self.n_channels = int(n_channels)
         self.state = filter_init(self.n_channels, self.config)
         self.last_rejected: BoolArray = np.zeros(self.n_channels, dtype=bool)
+        filter_kernel.compile_kernel()  # now (or the cached machine code loaded), not at the first frame
 
     def step(self, x: FloatArray) -> FloatArray:
         """Filter one frame: ``x`` shape (n_channels,) counts -> shape (n_channels,) counts.

@@ -23,13 +23,16 @@ docs/filtering.md for the sample counts). A rejected sample is replaced by
 Missing (non-finite) samples output NaN, are not flagged as rejected and do not
 enter the window. The state holds arrays of shape ``(n_channels, window)`` and
 ``(n_channels,)`` (ring layout of :mod:`circumsense.filtering.window`); :func:`tukey_step`
-updates them in place and returns the state. Quartiles use ``np.percentile``'s linear
-interpolation rule, as fixed weights on the sorted window (:func:`quantile_weights`), so the
-offline ``np.percentile`` reference in the tests matches bit for bit on integer data.
+updates them in place and returns the state. The median and quartiles are ``np.percentile``'s
+linear rule, evaluated as ``np.percentile`` does (its neighbours and fraction, :func:`quantile_positions`,
+and its interpolation formula, :func:`lerp`): they are ``np.percentile``'s values bit for bit, and each
+is a fixed sequence of float operations, which the compiled step
+(:mod:`circumsense.filtering.filter_kernel`) repeats exactly.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -70,8 +73,9 @@ class TukeyState:
         Every window is full (``count`` is then not updated).
     last : ndarray, shape (n_channels,), float64
         Last accepted sample per channel (NaN before the first); the ``"hold"`` replacement.
-    weights : ndarray, shape (window + 1, window, 4)
-        :func:`quantile_weights` (constant).
+    q_lo, q_hi : ndarray of intp, shape (window + 1, 3)
+    q_t : ndarray, shape (window + 1, 3)
+        :func:`quantile_positions` (constant).
     """
 
     window: int
@@ -83,7 +87,9 @@ class TukeyState:
     count: IntArray
     all_full: bool
     last: FloatArray
-    weights: FloatArray
+    q_lo: IntArray
+    q_hi: IntArray
+    q_t: FloatArray
 
     @property
     def n_channels(self) -> int:
@@ -92,11 +98,13 @@ class TukeyState:
     def copy(self) -> TukeyState:
         """An independent copy (the step mutates arrays in place)."""
         return TukeyState(self.window, self.k, self.iqr_floor, self.replacement, self.buffer.copy(),
-                          self.head, self.count.copy(), self.all_full, self.last.copy(), self.weights)
+                          self.head, self.count.copy(), self.all_full, self.last.copy(), self.q_lo, self.q_hi,
+                          self.q_t)
 
     def nbytes(self) -> int:
         """Bytes held by the state's arrays (bounded: O(window × n_channels))."""
-        return int(self.buffer.nbytes + self.count.nbytes + self.last.nbytes + self.weights.nbytes)
+        return int(self.buffer.nbytes + self.count.nbytes + self.last.nbytes + self.q_lo.nbytes + self.q_hi.nbytes
+                   + self.q_t.nbytes)
 
 
 def tukey_init(n_channels: int, window: int, k: float = 1.5, iqr_floor: float = 0.0,
@@ -130,7 +138,7 @@ def tukey_init(n_channels: int, window: int, k: float = 1.5, iqr_floor: float = 
     if replacement not in ("median", "hold"):
         raise ConfigError(f"outlier rejection: replacement = {replacement!r}: "
                           'expected "median" or "hold"')
-    weights = quantile_weights(int(window), float(k))
+    q_lo, q_hi, q_t = quantile_positions(int(window))
     return TukeyState(
         window=int(window), k=float(k), iqr_floor=float(iqr_floor), replacement=replacement,
         buffer=np.full((n_channels, window), _UNFILLED),
@@ -138,7 +146,7 @@ def tukey_init(n_channels: int, window: int, k: float = 1.5, iqr_floor: float = 
         count=np.zeros(n_channels, dtype=np.intp),
         all_full=False,
         last=np.full(n_channels, np.nan),
-        weights=weights,
+        q_lo=q_lo, q_hi=q_hi, q_t=q_t,
     )
 
 
@@ -153,31 +161,35 @@ def tukey_reset_channels(state: TukeyState, mask: BoolArray) -> TukeyState:
     return state
 
 
-def quantile_weights(window: int, k: float) -> FloatArray:
-    """Weights turning a sorted window into the fence statistics, for every fill count.
+def quantile_positions(window: int) -> tuple[IntArray, IntArray, FloatArray]:
+    """Where the median, Q1 and Q3 lie in a sorted window, for every fill count.
 
-    ``weights[c]`` (shape (window, 4)) applied to a row sorted ascending whose first ``c`` entries
-    are its samples gives ``[median, (Q1 + Q3)/2, k·IQR, IQR/2]`` with ``np.percentile``'s linear
-    rule: percentile q sits at position q·(c − 1) between its two neighbours.
+    Row ``c`` is a row sorted ascending whose first ``c`` entries are its samples: percentile ``q``
+    (0.5, 0.25, 0.75, in that order) sits at position ``q (c - 1)``, between the neighbours ``lo`` and
+    ``hi`` at the fraction ``t`` (``np.percentile``'s linear rule, its arithmetic). Row 0 (no sample)
+    points at the first slot.
 
     Returns
     -------
-    ndarray, shape (window + 1, window, 4)
+    lo, hi : ndarray of intp, shape (window + 1, 3)
+    t : ndarray, shape (window + 1, 3)
     """
-    table = np.zeros((window + 1, window, 4))
+    lo = np.zeros((window + 1, 3), dtype=np.intp)
+    hi = np.zeros((window + 1, 3), dtype=np.intp)
+    t = np.zeros((window + 1, 3))
     for c in range(1, window + 1):
-        per_q = []
-        for q in (0.5, 0.25, 0.75):
-            w = np.zeros(window)
-            pos = q * (c - 1)
-            lo = int(pos)
-            hi = min(lo + 1, c - 1)
-            w[lo] += 1.0 - (pos - lo)
-            w[hi] += pos - lo
-            per_q.append(w)
-        w50, w25, w75 = per_q
-        table[c] = np.stack([w50, 0.5 * (w25 + w75), k * (w75 - w25), 0.5 * (w75 - w25)], axis=1)
-    return table
+        for j, q in enumerate((0.5, 0.25, 0.75)):
+            pos = (c - 1) * q
+            below = math.floor(pos)
+            lo[c, j], hi[c, j], t[c, j] = below, min(below + 1, c - 1), pos - below
+    return lo, hi, t
+
+
+def lerp(a: FloatArray, b: FloatArray, t: FloatArray) -> FloatArray:
+    """``np.percentile``'s interpolation between neighbours ``a`` and ``b`` at fraction ``t``: from ``a`` below
+    one half, from ``b`` from one half on (so that ``t = 1`` gives ``b`` exactly)."""
+    d = b - a
+    return np.asarray(np.where(t >= 0.5, b - d * (1 - t), a + d * t), dtype=np.float64)
 
 
 def tukey_step(state: TukeyState, x: FloatArray) -> tuple[TukeyState, FloatArray, BoolArray]:
@@ -216,13 +228,17 @@ def tukey_step(state: TukeyState, x: FloatArray) -> tuple[TukeyState, FloatArray
 def tukey_push(state: TukeyState, x: FloatArray, valid: BoolArray) -> tuple[FloatArray, BoolArray]:
     """:func:`tukey_step`'s body, given the validity mask ``isfinite(x)``. Returns (y, rejected)."""
     sorted_rows = np.sort(state.buffer, axis=1)
-    if state.all_full:  # the steady state: one set of weights for every channel
-        stats = sorted_rows @ state.weights[state.window]
+    if state.all_full:  # the steady state: the same positions in every row
+        w = state.window
+        a, b, t = sorted_rows[:, state.q_lo[w]], sorted_rows[:, state.q_hi[w]], state.q_t[w]
     else:
-        stats = np.einsum("nw,nwk->nk", sorted_rows, state.weights[state.count])
-    median, mid, k_iqr, half_iqr = stats.T
+        lo, hi, t = state.q_lo[state.count], state.q_hi[state.count], state.q_t[state.count]
+        a, b = np.take_along_axis(sorted_rows, lo, axis=1), np.take_along_axis(sorted_rows, hi, axis=1)
+    median, q1, q3 = lerp(a, b, t).T
     # x < Q1 - k·max(IQR, floor)  or  x > Q3 + k·max(IQR, floor), written around the fences' midpoint
-    threshold = np.maximum(k_iqr, state.k * state.iqr_floor) + half_iqr
+    iqr = q3 - q1
+    mid = q1 + 0.5 * iqr
+    threshold = np.maximum(state.k * iqr, state.k * state.iqr_floor) + 0.5 * iqr
     rejected = valid & (np.abs(x - mid) > threshold)
     if not state.all_full:  # full windows hold enough samples for fences
         rejected &= state.count >= MIN_SAMPLES_FOR_FENCES
@@ -231,7 +247,9 @@ def tukey_push(state: TukeyState, x: FloatArray, valid: BoolArray) -> tuple[Floa
     y[~valid] = np.nan
     if state.replacement == "hold":
         state.last = np.where(valid, y, state.last)
-    state.head = push(state.buffer, state.head, x, valid)
+    # -0.0 enters the window as 0.0: a sort may order -0.0 and 0.0 either way (they are equal), and the
+    # quartiles would carry the sign of whichever came first; the compiled step sorts otherwise.
+    state.head = push(state.buffer, state.head, x + 0.0, valid)
     if not state.all_full:
         state.count[valid] = np.minimum(state.count[valid] + 1, state.window)
         state.all_full = bool((state.count == state.window).all())
