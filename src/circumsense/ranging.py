@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from circumsense import ranging_kernel
 from circumsense.calibration.curves import Curves
 from circumsense.messages import BoolArray, FloatArray, Ranges, RangeStatus
 
@@ -160,6 +161,7 @@ class Ranger:
         self._beyond_near = np.stack([np.zeros(n), np.zeros(n), curves.gap_near_mm])
         self._beyond_far = np.stack([np.full(n, self.max_distance_mm), curves.gap_far_mm, np.full(n, np.inf)])
         self._none = np.zeros(n, dtype=bool)
+        ranging_kernel.compile_kernels()  # now (or the cached machine code loaded), not at the first frame
 
     @property
     def n_units(self) -> int:
@@ -195,6 +197,17 @@ class Ranger:
         gap_min_mm, gap_max_mm : ndarray, shape (n_units,)
         """
         c = self.curves
+        band, assemble = ranging_kernel.BAND_KERNEL, ranging_kernel.GAP_KERNEL
+        if band is not None and assemble is not None:  # the same steps compiled (circumsense.ranging_kernel)
+            n = filtered_counts.shape[0]
+            f = np.ascontiguousarray(filtered_counts, dtype=np.float64)
+            clipped, near_b, far_b = np.empty((3, n)), np.empty((3, n), dtype=bool), np.empty((3, n), dtype=bool)
+            band(f, self._floor, self._scale, self._sign, self._near_limit, self._far_limit, c.v_low, c.v_high,
+                 clipped, near_b, far_b)
+            gaps, status_k = np.empty((3, n)), np.empty(n, dtype=np.int8)
+            assemble(c.gap_from_reading(clipped), near_b, far_b, self._beyond_near, self._beyond_far, f,
+                     self._failed, np.ascontiguousarray(unhealthy), gaps, status_k)
+            return Ranges(t_s, filtered_counts, gaps[0], status_k), gaps[1], gaps[2]
         v = np.empty((3, filtered_counts.shape[0]))
         v[0] = filtered_counts
         np.add(self._floor, (filtered_counts - self._floor) / self._scale, out=v[1:])

@@ -27,9 +27,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from circumsense import health_kernel
+from circumsense import health_kernel, ranging_kernel
 from circumsense.calibration import calibration_from_dict
 from circumsense.config import config_from_dict
+from circumsense.filtering import filter_kernel
+from circumsense.kinematics import pose_kernel
 from circumsense.mapping import zone_kernel
 from circumsense.messages import RawFrame, Zone
 from circumsense.pipeline import Pipeline
@@ -47,7 +49,7 @@ class _Link:
 @pytest.mark.parametrize("n_units", [1, 4, 65, 512])
 def test_pipeline_reproduces_the_reference_outputs(n_units: int, compiled: bool, caplog: pytest.LogCaptureFixture,
                                                    monkeypatch: pytest.MonkeyPatch) -> None:
-    """With the numpy code and with the compiled zone rule and health checks (numba; skipped without it)."""
+    """With the numpy code and with every compiled stage (numba; skipped without it)."""
     caplog.set_level(logging.ERROR)
     meta = json.loads((REF / f"stream_{n_units}.json").read_text())
     ref = np.load(REF / f"stream_{n_units}.npz")
@@ -58,15 +60,18 @@ def test_pipeline_reproduces_the_reference_outputs(n_units: int, compiled: bool,
         ring["optical_offset_mm"] = 0.8
     config = config_from_dict(doc, file=f"<reference {n_units}>")
     pipe = Pipeline(config, calibration_from_dict(meta["calibration"]))
+    slots = [(zone_kernel, "KERNEL"), (health_kernel, "KERNEL"), (filter_kernel, "KERNEL"),
+             (ranging_kernel, "BAND_KERNEL"), (ranging_kernel, "GAP_KERNEL"), (pose_kernel, "POSE_KERNEL"),
+             (pose_kernel, "RAY_KERNEL")]
     if compiled:
         pytest.importorskip("numba")
-        kernels = zone_kernel.build(), health_kernel.build(pipe.health)
+        kernels = [zone_kernel.build(), health_kernel.build(pipe.health), filter_kernel.build(),
+                   *ranging_kernel.build(), *pose_kernel.build()]
         assert None not in kernels, "numba is installed but a kernel did not compile"
-        monkeypatch.setattr(zone_kernel, "KERNEL", kernels[0])
-        monkeypatch.setattr(health_kernel, "KERNEL", kernels[1])
     else:
-        monkeypatch.setattr(zone_kernel, "KERNEL", None)
-        monkeypatch.setattr(health_kernel, "KERNEL", None)
+        kernels = [None] * len(slots)
+    for (module, name), kernel in zip(slots, kernels, strict=True):
+        monkeypatch.setattr(module, name, kernel)
     links = {int(i): _Link(int(c), bool(k)) for i, c, k in
              zip(ref["link_index"], ref["link_crc"], ref["link_connected"], strict=True)}
     table = meta["reasons"]

@@ -394,10 +394,14 @@ def _ms(t_s: float) -> str:
 
 def _compiled_kernels() -> list[str]:
     """The stages the pipelines of this run ran compiled (numba), by name; none without numba."""
-    from circumsense import health_kernel
+    from circumsense import health_kernel, ranging_kernel
+    from circumsense.filtering import filter_kernel
+    from circumsense.kinematics import pose_kernel
     from circumsense.mapping import zone_kernel
 
-    return [name for name, k in (("zone rule", zone_kernel.KERNEL), ("health checks", health_kernel.KERNEL))
+    return [name for name, k in (("filter", filter_kernel.KERNEL), ("health checks", health_kernel.KERNEL),
+                                 ("disk poses", pose_kernel.POSE_KERNEL), ("sensor rays", pose_kernel.RAY_KERNEL),
+                                 ("ranging", ranging_kernel.GAP_KERNEL), ("zone rule", zone_kernel.KERNEL))
             if k is not None]
 
 

@@ -23,6 +23,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from circumsense.config import Config, SegmentConfig
 from circumsense.errors import ConfigError
+from circumsense.kinematics import pose_kernel
 from circumsense.kinematics.cables import (
     arc_from_lengths_fast,
     cable_azimuths_rad,
@@ -134,6 +135,7 @@ class Robot:
         self._segs = tuple(built)
         self.n_cables_total = start
         self._disk_cache: dict[Any, _DiskSet] = {}
+        pose_kernel.compile_kernels()  # now (or the cached machine code loaded), not at the first frame
 
     @classmethod
     def from_config(cls, config: Config) -> Robot:
@@ -241,11 +243,17 @@ class Robot:
     def _poses(self, qs: list[float], disks: _DiskSet) -> FloatArray:
         """World poses of the disks of ``disks``; shape (n, 4, 4)."""
         a = np.array(self._arcs(qs, disks.kmax + 1))
+        n, kmax, seg = disks.n, disks.kmax, disks.seg
+        kernel = pose_kernel.POSE_KERNEL
+        if kernel is not None:  # the same poses compiled, disk by disk (circumsense.kinematics.pose_kernel)
+            out = np.empty((n, 4, 4))
+            kernel(a, disks.arc_rows, disks.arc_scale, n, kmax, seg, np.empty((n + kmax, 4, 4)),
+                   np.empty((kmax + 1, 4, 4)), out)
+            return out
         # Each disk's arc, (frac θ, φ, frac L) of its segment's, and the tips of the segments below the
         # last one (θ, φ, L: a factor 1) in one call: one pass of the pose arithmetic for both.
         arcs = a[disks.arc_rows] * disks.arc_scale
         T = transforms_of_arrays(arcs[:, 0], arcs[:, 1], arcs[:, 2])
-        n, kmax, seg = disks.n, disks.kmax, disks.seg
         if kmax == 0:
             return T
         local, tips = T[:n], T[n:]

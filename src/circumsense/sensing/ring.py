@@ -23,6 +23,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from circumsense.config import Config, RingConfig
 from circumsense.errors import ConfigError
+from circumsense.kinematics import pose_kernel
 from circumsense.kinematics.errors import KinematicsError
 
 FloatArray = NDArray[np.float64]
@@ -144,6 +145,7 @@ class SensorLayout:
         object.__setattr__(self, "_local_h", local)
         object.__setattr__(self, "_local_h_t", np.ascontiguousarray(local.T))  # (2n, 4): row-major rays out
         object.__setattr__(self, "_T_shape", (len(self.rings), 4, 4))  # checked every frame: precomputed
+        pose_kernel.compile_kernels()  # now (or the cached machine code loaded), not at the first frame
 
     @classmethod
     def from_rings(cls, rings: tuple[tuple[int, int, RingGeometry], ...]) -> SensorLayout:
@@ -189,6 +191,12 @@ class SensorLayout:
         T = np.asarray(T_world_disk, dtype=float)
         if T.shape != self._T_shape:  # type: ignore[attr-defined]
             raise KinematicsError(f"T_world_disk has shape {T.shape}: expected ({self.n_rings}, 4, 4)")
+        kernel = pose_kernel.RAY_KERNEL
+        if kernel is not None:  # the same rays compiled, unit by unit (circumsense.kinematics.pose_kernel)
+            n = self.ring_of_unit.shape[0]
+            p_out, o_out = np.empty((n, 3)), np.empty((n, 3))
+            kernel(np.ascontiguousarray(T), self.ring_of_unit, self.p_disk_sensor_mm, self.o_disk_sensor, p_out, o_out)
+            return p_out, o_out
         if T.shape[0] == 1:  # the paper's case: one small matmul (np.dot: a thinner wrapper), no gather
             # (2n, 4) @ (4, 3): rows come out contiguous, which the per-unit arithmetic downstream prefers
             world = np.dot(self._local_h_t, T[0, :3, :].T)  # type: ignore[attr-defined]
