@@ -1,5 +1,6 @@
 """The disk poses and sensor rays compiled (circumsense.kinematics.pose_kernel, with numba) against their
-numpy code: agreement to the last few bits (they use other sines and another order of summation)."""
+numpy code: the same bits where numpy's sine and cosine are the C library's, agreement to the last few
+bits otherwise."""
 
 from __future__ import annotations
 
@@ -11,14 +12,17 @@ import pytest
 from circumsense.config import SegmentConfig
 from circumsense.kinematics import Robot, pose_kernel
 from circumsense.sensing import RingGeometry, SensorLayout
+from support.trig import numpy_trig_is_libm
 
 pytest.importorskip("numba")
 
-#: Agreement asked of every pose entry, position and direction, relative to the largest entry of its kind
-#: (1 for rotations and directions, the robot's reach for positions): ~4500 ULP of that scale, far above the
-#: differences measured (a few ULP, ~1e-16 relative on one segment, ~5e-16 after four), far below
-#: anything a gap or a position resolves.
+#: Agreement asked of every pose entry, position and direction where numpy's sin/cos are not the C
+#: library's, relative to the largest entry of its kind (1 for rotations and directions, the robot's reach
+#: for positions): ~4500 ULP of that scale, far below anything a gap or a position resolves.
 REL_TOL = 1e-12
+
+
+EXACT = numpy_trig_is_libm()
 
 
 def _robots(rng: np.random.Generator) -> list[Robot]:
@@ -61,6 +65,9 @@ def _both(monkeypatch: pytest.MonkeyPatch, kernels: tuple, fn):  # type: ignore[
 
 def _close(a: np.ndarray, b: np.ndarray, scale: float, what: str) -> None:
     assert a.shape == b.shape and a.dtype == b.dtype, what
+    if EXACT:
+        assert a.tobytes() == b.tobytes(), f"{what}: not the same bits (numpy's sin/cos are the C library's here)"
+        return
     assert np.array_equal(np.isnan(a), np.isnan(b)), what
     err = float(np.nanmax(np.abs(a - b))) if a.size else 0.0
     assert err <= REL_TOL * scale, f"{what}: {err:.3g} > {REL_TOL:g} x {scale:.3g}"
@@ -69,7 +76,8 @@ def _close(a: np.ndarray, b: np.ndarray, scale: float, what: str) -> None:
 def test_compiled_poses_and_rays_agree_with_numpy(monkeypatch: pytest.MonkeyPatch) -> None:
     """Every disk of random robots (1-4 segments, 3-5 cables, both numberings, arc and chord cables, bases
     and tips among the disks) and random rings on them, at random bends including straight and the
-    series threshold: every pose entry, position and direction agrees to ``REL_TOL``."""
+    series threshold: every pose entry, position and direction is the same (``EXACT``) or agrees to
+    ``REL_TOL``."""
     kernels = pose_kernel.build()
     assert None not in kernels, "numba is installed but the pose kernels did not compile"
     rng = np.random.default_rng(12)
@@ -99,4 +107,7 @@ def test_backbone_and_jacobian_agree(monkeypatch: pytest.MonkeyPatch) -> None:
     b1, b0 = _both(monkeypatch, kernels, lambda: robot.backbone_points(q, 7))
     _close(b1, b0, 400.0, "backbone")
     j1, j0 = _both(monkeypatch, kernels, lambda: robot.jacobian_disk_position(q, 3, 1))
-    assert np.abs(j1 - j0).max() <= 1e-6  # central differences of 1e-6 mm: round-off of the positions / 2e-6
+    if EXACT:
+        assert j1.tobytes() == j0.tobytes()
+    else:
+        assert np.abs(j1 - j0).max() <= 1e-6  # central differences of 1e-6 mm: round-off / 2e-6

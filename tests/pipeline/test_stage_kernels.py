@@ -17,8 +17,11 @@ from circumsense.kinematics import pose_kernel
 from circumsense.mapping import zone_kernel
 from circumsense.pipeline import Pipeline
 from circumsense.ranging import Ranger
+from support.trig import numpy_trig_is_libm
 
 pytest.importorskip("numba")
+
+EXACT = numpy_trig_is_libm()  # the poses, rays and obstacle points bit for bit too
 
 
 def _mixed_curves():  # type: ignore[no-untyped-def]
@@ -92,7 +95,8 @@ def _all_kernels(pipe: Pipeline) -> dict[tuple[object, str], object]:
 def test_compiled_pipeline_is_the_numpy_pipeline(monkeypatch: pytest.MonkeyPatch, n_units: int) -> None:
     """The bench's streams (a robot bending every frame, units in every zone): every map update's zones,
     statuses, reasons, gaps, gap intervals and filtered readings bit for bit, compiled and not; the poses,
-    sensor rays and obstacle points (the only outputs the poses reach) to 1e-12 of the robot's reach."""
+    sensor rays and obstacle points (the only outputs the poses reach) too where numpy's sin/cos are the C
+    library's (``EXACT``), else to 1e-12 of the robot's reach."""
     config = size_config(n_units)
     calibration = synthetic_calibration(config)
     compiled, plain = Pipeline(config, calibration), Pipeline(config, calibration)
@@ -115,5 +119,7 @@ def test_compiled_pipeline_is_the_numpy_pipeline(monkeypatch: pytest.MonkeyPatch
         for name, scale in (("T_world_disk", reach), ("p_world_sensor_mm", reach), ("o_world_sensor", 1.0),
                             ("p_world_obstacle_mm", reach)):
             x, y = getattr(a, name), getattr(b, name)
+            if EXACT:
+                assert x.tobytes() == y.tobytes(), f"{where}: {name}"
             assert np.array_equal(np.isnan(x), np.isnan(y)), f"{where}: {name}"
             assert np.nanmax(np.abs(x - y), initial=0.0) <= 1e-12 * scale, f"{where}: {name}"

@@ -154,6 +154,15 @@ def transforms_of_arrays(theta: FloatArray, phi: FloatArray, length: FloatArray)
     return out
 
 
+def compose(A: FloatArray, B: FloatArray) -> FloatArray:
+    """``A @ B`` for (stacks of) 4 x 4 poses, shape (..., 4, 4), each entry ``Σ_k A[i, k] B[k, j]`` summed in
+    order k = 0 … 3, one rounding per operation (``matmul`` leaves the order and fused multiply-adds to the
+    BLAS; the compiled poses, :mod:`circumsense.kinematics.pose_kernel`, repeat this order exactly)."""
+    out: FloatArray = (A[..., :, 0, None] * B[..., None, 0, :] + A[..., :, 1, None] * B[..., None, 1, :]
+                       + A[..., :, 2, None] * B[..., None, 2, :] + A[..., :, 3, None] * B[..., None, 3, :])
+    return out
+
+
 def disk_transforms(theta_rad: float, phi_rad: float, length_mm: float, n_disks: int) -> FloatArray:
     """Poses of the η disks of one segment in its base frame (paper eq. 5).
 

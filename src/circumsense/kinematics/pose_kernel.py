@@ -5,22 +5,21 @@
 some 40 array operations a frame on arrays of one or a few disks, each ~0.5-1 µs whatever it computes,
 so at 4 units the poses and rays were ~60 µs of a ~230 µs frame. These are the same formulas as
 loops (:func:`pose_step`: each disk's arc through :func:`circumsense.kinematics.pcc._pose_entries`'s
-expressions, written out term for term, then the segments' tips chained base to tip; :func:`ray_step`:
-each unit's position and direction through its disk's pose), which numba compiles.
+expressions, written out term for term, then the segments' tips chained base to tip as
+:func:`~circumsense.kinematics.pcc.compose` does; :func:`ray_step`: each unit's position and direction
+through its disk's pose), which numba compiles.
 
-**Not bit for bit.** The numpy code takes ``sin`` and ``cos`` from numpy's loops and chains the poses
-and maps the rays with ``matmul``/``dot``/``einsum`` (BLAS on the one-ring path: its own order of
-summation, with fused multiply-adds where the CPU has them); these loops take ``sin``/``cos`` from the C
-library and sum the four (three) products of a row left to right. On the machine measured here numpy's
-``sin``/``cos`` are the C library's (no AVX-512: numpy then has no vectorised float64 sine), so the two
-differ only in the products' rounding: at most 3.6e-15 mm in a sensor position on one segment (the
-bench's 4 units), 8.5e-14 mm after 4 segments, 1.1e-12 mm after 32 (100 random bends each);
-``tests/kinematics/test_pose_kernel.py`` asks 1e-12 of the scale (1 for rotations and directions, the
-robot's reach for positions) on random robots and rings, and ``tests/pipeline/test_stage_kernels.py``
-asks the zones, statuses, reasons, gaps and filtered readings of whole pipelines to be the same bits either
-way: they do not depend on the poses at all. Only the obstacle points (``p + d o``) and the poses and rays
-themselves carry the difference. A replay compares a recording with the same code on the same machine,
-which is bit for bit either way.
+**Bit for bit where numpy's sine is the C library's.** The products are summed in one order in both
+(:func:`circumsense.kinematics.pcc.compose` and ``SensorLayout.rays_world`` write numpy's sums out left to
+right, as these loops do, rather than leave them to ``matmul``'s BLAS), and the rest is the same
+arithmetic term for term. What remains is ``sin``/``cos``: these loops take them from the C library,
+numpy from its own loops, which are the C library's on this machine (x86-64 without AVX-512) but may
+differ in the last bit elsewhere (numpy's AVX-512 builds use SVML). So
+``tests/kinematics/test_pose_kernel.py`` asks every pose entry, position and direction to be the same
+bits where numpy's ``sin``/``cos`` agree with the C library's on a sample of angles (here), and to agree
+to 1e-12 of its scale otherwise (1 for rotations and directions, the robot's reach for positions);
+``tests/pipeline/test_stage_kernels.py`` asks the zones, statuses, reasons, gaps and filtered readings of
+whole pipelines to be the same bits either way (they do not depend on the poses).
 
 Without numba (or with ``CIRCUMSENSE_NO_COMPILE=1``) :data:`KERNEL` is None and the numpy code runs.
 """

@@ -30,7 +30,7 @@ from circumsense.kinematics.cables import (
     cable_lengths_from_arc,
 )
 from circumsense.kinematics.errors import KinematicsError
-from circumsense.kinematics.pcc import transforms_of_arrays
+from circumsense.kinematics.pcc import compose, transforms_of_arrays
 
 FloatArray = NDArray[np.float64]
 IntpArray = NDArray[np.intp]
@@ -260,8 +260,8 @@ class Robot:
         bases = np.empty((kmax + 1, 4, 4))
         bases[0] = np.eye(4)
         for k in range(kmax):
-            bases[k + 1] = bases[k] @ tips[k]
-        return np.matmul(bases[seg], local)
+            bases[k + 1] = compose(bases[k], tips[k])
+        return compose(bases[seg], local)
 
     def T_world_disk(self, cable_lengths_mm: ArrayLike, disks: Sequence[tuple[int, int]]) -> FloatArray:
         """World poses of the given disks (the per-frame hot path).

@@ -136,14 +136,6 @@ class SensorLayout:
     o_disk_sensor: FloatArray
 
     def __post_init__(self) -> None:
-        # [p | o] in homogeneous columns (w = 1 for points, 0 for directions): one matmul per frame
-        n = self.p_disk_sensor_mm.shape[0]
-        local = np.zeros((4, 2 * n))
-        local[:3, :n] = self.p_disk_sensor_mm.T
-        local[3, :n] = 1.0
-        local[:3, n:] = self.o_disk_sensor.T
-        object.__setattr__(self, "_local_h", local)
-        object.__setattr__(self, "_local_h_t", np.ascontiguousarray(local.T))  # (2n, 4): row-major rays out
         object.__setattr__(self, "_T_shape", (len(self.rings), 4, 4))  # checked every frame: precomputed
         pose_kernel.compile_kernels()  # now (or the cached machine code loaded), not at the first frame
 
@@ -197,13 +189,10 @@ class SensorLayout:
             p_out, o_out = np.empty((n, 3)), np.empty((n, 3))
             kernel(np.ascontiguousarray(T), self.ring_of_unit, self.p_disk_sensor_mm, self.o_disk_sensor, p_out, o_out)
             return p_out, o_out
-        if T.shape[0] == 1:  # the paper's case: one small matmul (np.dot: a thinner wrapper), no gather
-            # (2n, 4) @ (4, 3): rows come out contiguous, which the per-unit arithmetic downstream prefers
-            world = np.dot(self._local_h_t, T[0, :3, :].T)  # type: ignore[attr-defined]
-            n = world.shape[0] // 2
-            return world[:n], world[n:]
+        # R p + t and R o, each entry summed left to right (the compiled rays' order, exactly)
         Tu = T[self.ring_of_unit]
-        R = Tu[:, :3, :3]
-        p = np.einsum("nij,nj->ni", R, self.p_disk_sensor_mm) + Tu[:, :3, 3]
-        o = np.einsum("nij,nj->ni", R, self.o_disk_sensor)
+        p_d, o_d = self.p_disk_sensor_mm, self.o_disk_sensor
+        p = (Tu[:, :3, 0] * p_d[:, 0, None] + Tu[:, :3, 1] * p_d[:, 1, None] + Tu[:, :3, 2] * p_d[:, 2, None]
+             + Tu[:, :3, 3])
+        o = Tu[:, :3, 0] * o_d[:, 0, None] + Tu[:, :3, 1] * o_d[:, 1, None] + Tu[:, :3, 2] * o_d[:, 2, None]
         return p, o
