@@ -20,8 +20,9 @@ from foxglove_schemas_protobuf.Log_pb2 import Log
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from mcap.reader import make_reader
 
+from circumsense.codec import recorded
 from circumsense.interop.foxglove_live import FoxgloveServerSink, parse_host_port
-from circumsense.io.recording import PREFIX, TOPICS, RecordingReader
+from circumsense.io.recording import BINARY_TOPICS, PREFIX, TOPICS, RecordingReader
 from circumsense.messages import ZONE_COLORS, Zone
 from circumsense.session import Step
 
@@ -35,7 +36,7 @@ def test_the_view_channels_carry_foxglove_schemas_by_exact_name(sim_recording) -
     with open(sim_recording, "rb") as f:
         summary = make_reader(f).get_summary()
     assert summary is not None
-    by_topic = {c.topic: (c, summary.schemas[c.schema_id]) for c in summary.channels.values()}
+    by_topic = {c.topic: (c, summary.schemas.get(c.schema_id)) for c in summary.channels.values()}
     for topic, name in {"/circumsense/tf": "foxglove.FrameTransforms", "/circumsense/tf_static":
                         "foxglove.FrameTransforms", "/circumsense/scene": "foxglove.SceneUpdate",
                         "/circumsense/robot": "foxglove.SceneUpdate", "/circumsense/events": "foxglove.Log"}.items():
@@ -43,8 +44,9 @@ def test_the_view_channels_carry_foxglove_schemas_by_exact_name(sim_recording) -
         assert (schema.name, schema.encoding, ch.message_encoding) == (name, "protobuf", "protobuf")
     ch, schema = by_topic["/circumsense/ring0/u0/range"]
     assert (schema.name, schema.encoding, ch.message_encoding) == ("sensor_msgs/msg/Range", "ros2msg", "cdr")
-    for t in TOPICS:  # the raw channels replay needs are all still there, as JSON
-        assert by_topic[PREFIX + t][0].message_encoding == "json"
+    for t in TOPICS:  # the raw channels replay needs are all still there (format 3: frames and updates binary)
+        assert by_topic[PREFIX + t][0].message_encoding == (
+            recorded.MESSAGE_ENCODING if t in BINARY_TOPICS else "json")
 
 
 def test_scene_entities_have_zone_colours_and_the_stale_lifetime(cases_recording) -> None:

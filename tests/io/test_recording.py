@@ -12,9 +12,11 @@ from hypothesis import given
 from hypothesis import strategies as st
 from mcap.reader import make_reader
 
+from circumsense.codec import recorded
 from circumsense.config import load_config
 from circumsense.errors import RecordingError
 from circumsense.io.recording import (
+    BINARY_TOPICS,
     PREFIX,
     TOPICS,
     Recorder,
@@ -66,6 +68,9 @@ def test_mcap_reader_sees_every_channel_and_count(tmp_path) -> None:
         assert counts[PREFIX + "actuation"] == 25
         for ch in summary.channels.values():
             if ch.topic.removeprefix(PREFIX) not in TOPICS:
+                continue
+            if ch.topic.removeprefix(PREFIX) in BINARY_TOPICS:  # format 3: the binary form, no schema
+                assert (ch.message_encoding, ch.schema_id) == (recorded.MESSAGE_ENCODING, 0)
                 continue
             assert ch.message_encoding == "json"
             assert summary.schemas[ch.schema_id].encoding == "jsonschema"
@@ -123,13 +128,19 @@ def test_raw_frame_probe_is_null_when_absent_and_in_the_schema() -> None:
     assert "probe_counts" in schema["properties"] and "probe_counts" not in schema["required"]
 
 
+class _JsonRecorder(Recorder):
+    """A recorder writing the raw frames and map updates as JSON, as formats 1 and 2 did."""
+
+    binary_raw = False
+
+
 def test_recording_made_before_probes_still_loads(tmp_path) -> None:
     """A raw_frames message as recordings before wire protocol v2 wrote it (no probe_counts key at
     all) reads back as a frame with probe_counts None, beside frames that carry probes."""
     path = tmp_path / "old.mcap"
     old = frame_to_dict(make_frame(0))
     del old["probe_counts"]
-    with Recorder(path, load_config(), None) as rec:
+    with _JsonRecorder(path, load_config(), None) as rec:
         rec._write("raw_frames", 0.1, old)  # the message exactly as the old frame_to_dict made it
         rec.write_frame(make_frame(1, probe=True))
     frames = list(RecordingReader(path).frames())

@@ -1,4 +1,4 @@
-"""Recording format 2: log times in a real epoch; format-1 recordings still read and replay."""
+"""Recording formats: 3 (binary raw frames and updates), 2 (log times in a real epoch); 1 and 2 still replay."""
 
 from __future__ import annotations
 
@@ -22,7 +22,7 @@ V1 = Path(__file__).parent / "data" / "format_v1_sim_40frames.mcap"
 def test_a_format_1_recording_still_reads_and_replays_bit_identically() -> None:
     """The fixture was written by the format-1 recorder (log_time = t_s, no view channels)."""
     rd = RecordingReader(V1)
-    assert rd.format_version == 1 and FORMAT_VERSION == 2
+    assert rd.format_version == 1 and FORMAT_VERSION == 3
     frames = list(rd.frames())
     assert len(frames) == 40 and [f.seq for f in frames] == sorted(f.seq for f in frames)
     with open(V1, "rb") as f:
@@ -75,4 +75,56 @@ def test_log_times_are_unix_time_and_keep_the_frames_offsets(tmp_path) -> None:
     offset = int(meta["circumsense.clock"]["log_time_offset_ns"])
     np.testing.assert_array_equal(log_times, np.round(t_s * 1e9).astype(np.int64) + offset)
     assert frames[3].t_s == make_frame(3).t_s  # payload unchanged
-    assert RecordingReader(path).format_version == 2
+    assert RecordingReader(path).format_version == 3
+
+
+V2 = Path(__file__).parent / "data" / "format_v2_sim_20frames.mcap"
+
+
+def test_a_format_2_recording_still_reads_and_replays() -> None:
+    """The fixture was written by the format-2 recorder (JSON raw frames and map updates; ``circumsense record
+    --port "sim://?seed=3&format=csv&frames=21&pace=fast"``, view channels included). Every frame and update
+    reads back; today's pipeline reproduces each recorded update: zones, statuses, reasons, gaps, gap intervals
+    and filtered readings bit for bit, the poses and rays to the last bits (their sums are now written out in
+    one order where the BLAS chose its own, docs/performance.md)."""
+    rd = RecordingReader(V2)
+    assert rd.format_version == 2 and FORMAT_VERSION == 3 and rd.recorded_by is not None
+    frames, updates = list(rd.frames()), list(rd.map_updates())
+    assert len(frames) == len(updates) == 20 and [f.seq for f in frames] == [u.seq for u in updates]
+    assert rd.calibration is not None
+    pipe = Pipeline(rd.config, rd.calibration)
+    for f, recorded in zip(frames, updates, strict=True):
+        u = pipe.step(f)
+        assert u.reasons == recorded.reasons
+        for name in ("zones", "status", "gap_mm", "gap_min_mm", "gap_max_mm", "filtered_counts"):
+            np.testing.assert_array_equal(getattr(u, name), getattr(recorded, name), err_msg=name)
+        for name in ("p_world_sensor_mm", "o_world_sensor", "p_world_obstacle_mm", "T_world_disk"):
+            np.testing.assert_allclose(getattr(u, name), getattr(recorded, name), rtol=0, atol=1e-12, err_msg=name)
+    result = replay_recording(V2)
+    assert (result.frames, result.compared) == (20, 20)
+
+
+def test_a_format_3_recording_replays_bit_for_bit(tmp_path) -> None:
+    """The binary raw channels of today's recorder: every update re-computed is the recorded one, bit for bit
+    (compared by the bytes), and a frame read back is the frame written."""
+    from circumsense.kinematics import Robot
+    from circumsense.sim import Motion, SimSource, StraightTrajectory, World
+
+    config = load_config()
+    sim = SimSource(config, World(), Motion(Robot(config.segments), StraightTrajectory((60.0,))), seed=2)
+    calibration = sim.stage_calibration()[1]
+    pipe = Pipeline(config, calibration)
+    path = tmp_path / "r.mcap"
+    written = []
+    with Recorder(path, config, calibration) as rec:
+        for _ in range(30):
+            frame = sim.next_frame()[0]
+            written.append(frame)
+            rec.write_frame(frame)
+            rec.write_update(pipe.step(frame))
+    rd = RecordingReader(path)
+    assert rd.format_version == 3
+    for a, b in zip(rd.frames(), written, strict=True):
+        assert a.readings_counts.tobytes() == b.readings_counts.tobytes() and a.seq == b.seq
+    result = replay_recording(path)
+    assert (result.frames, result.compared, result.mismatches) == (30, 30, 0)

@@ -5,8 +5,9 @@ raw frame (with its pull-up probe readings, when it has them: the health check
 uses them) is stepped, after the link reports the live session handed to the
 pipeline before it (``/circumsense/link``: CRC errors and a closed port turn
 every unit UNKNOWN), and the update compared with the update recorded with that
-frame by :func:`~circumsense.io.recording.updates_equal` (bit-identical,
-NaN equal to NaN, ``compute_s`` ignored). A recording made before the link
+frame by :func:`~circumsense.io.recording.update_matches` (bit-identical,
+NaN equal to NaN, ``compute_s`` ignored; in a recording of format 3 by the bytes
+first). A recording made before the link
 channel existed replays without link reports, as it always did: map updates
 after a CRC error the live session saw then differ. With recorded truth (a ``sim://``
 session) the run is also scored by :class:`circumsense.apps.evaluation.Evaluator`
@@ -21,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from circumsense.errors import RecordingError
-from circumsense.io.recording import PREFIX, ReplaySource, updates_equal
+from circumsense.io.recording import PREFIX, ReplaySource
 from circumsense.messages import MapUpdate
 from circumsense.session import Sink, Step, run
 
@@ -46,13 +47,13 @@ class ReplayResult:
 class ReplayComparator:
     """A session sink comparing every re-computed map update with the one recorded with its frame.
 
-    ``recorded()`` gives that recorded update, or None (:meth:`ReplaySource.recorded_update
-    <circumsense.io.recording.ReplaySource.recorded_update>`).
+    ``matches(update)`` says whether ``update`` is that recorded update, or None if there is none
+    (:meth:`ReplaySource.recorded_matches <circumsense.io.recording.ReplaySource.recorded_matches>`).
     """
 
-    def __init__(self, recorded: Callable[[], MapUpdate | None], result: ReplayResult,
+    def __init__(self, matches: Callable[[MapUpdate], bool | None], result: ReplayResult,
                  count_truth: bool = False) -> None:
-        self.recorded = recorded
+        self.matches = matches
         self.result = result
         self.wants_truth = count_truth
 
@@ -64,11 +65,11 @@ class ReplayComparator:
         r.probe_frames += step.frame.probe_counts is not None
         r.link_reports += len(step.link_reports)
         r.truths += step.truth is not None
-        ref = self.recorded()
-        if ref is None:
+        same = self.matches(step.update)
+        if same is None:
             return
         r.compared += 1
-        if not updates_equal(step.update, ref):
+        if not same:
             r.mismatches += 1
             if r.first_mismatch_seq is None:
                 r.first_mismatch_seq = step.frame.seq
@@ -111,7 +112,7 @@ def replay_recording(path: str | Path, pace: str = "fast", evaluate: bool = Fals
         config = config.with_overrides(health=replace(config.health, fingerprint_check=False))
     pipeline = Pipeline(config, source.calibration)
     result = ReplayResult(link_channel=PREFIX + "link" in reader.topics, recorded_by=reader.recorded_by)
-    all_sinks: list[Sink] = [ReplayComparator(source.recorded_update, result, count_truth=evaluate)]
+    all_sinks: list[Sink] = [ReplayComparator(source.recorded_matches, result, count_truth=evaluate)]
     evaluator = None
     if evaluate:
         from circumsense.apps.evaluation import Evaluator

@@ -80,7 +80,7 @@ def export_rosbag2(recording: str | Path, out_dir: str | Path, *, force: bool = 
     """
     from circumsense.interop import ros2_views as rv
     from circumsense.interop.channels import SessionViews
-    from circumsense.io.recording import RecordingReader, frame_from_dict, update_from_dict
+    from circumsense.io.recording import RecordingReader, frame_from_payload, update_from_payload
 
     require("rosbags", "ros2")
     from rosbags.rosbag2 import StoragePlugin, Writer
@@ -122,7 +122,7 @@ def export_rosbag2(recording: str | Path, out_dir: str | Path, *, force: bool = 
         counts = dict.fromkeys(types, 0)
         started = False
         for (t_ns, fd), (_, ud) in zip(frames, updates, strict=False):
-            frame, update = frame_from_dict(fd), update_from_dict(ud)
+            frame, update = frame_from_payload(fd), update_from_payload(ud)
             stamp = t_ns + offset
             if not math.isfinite(update.t_s):
                 continue

@@ -1,15 +1,17 @@
 """Session recording in MCAP (docs/recording.md), written incrementally and readable after a crash.
 
-Channels (JSON messages, ``message_encoding="json"``, JSON Schema'd; every schema
-is in :data:`SCHEMAS` and documented in docs/recording.md)::
+Channels (JSON messages, ``message_encoding="json"``, JSON Schema'd; every schema is in
+:data:`SCHEMAS` and documented in docs/recording.md), except the two a replay reads per frame, which
+format 3 writes in the binary form of :mod:`circumsense.codec.recorded` (``message_encoding``
+``"circumsense.binary"``, no schema; formats 1 and 2 wrote them as JSON, and still read)::
 
     /circumsense/config        once, at start: the Config, so a recording replays alone
     /circumsense/calibration   once, at start: the Calibration
-    /circumsense/raw_frames    every RawFrame (probe_counts optional: null or absent without a probe)
+    /circumsense/raw_frames    every RawFrame (binary; probe, dark and LED readings when the frame has them)
     /circumsense/actuation     the cable lengths, whenever they change
     /circumsense/ranges        filtered readings, gaps, statuses
     /circumsense/zones         zone per unit
-    /circumsense/map_updates   every MapUpdate
+    /circumsense/map_updates   every MapUpdate (binary)
     /circumsense/truth         the simulator's truth, when there is one
     /circumsense/link          the link reports handed to the pipeline (CRC errors, connection),
                                each with the index of the frame it preceded; when they change
@@ -17,7 +19,8 @@ is in :data:`SCHEMAS` and documented in docs/recording.md)::
 Conventions. Message ``log_time`` is the frame's ``t_s`` in ns (clamped at 0);
 ``publish_time`` is host-monotonic ns at writing. Floats are written with
 Python's shortest round-trip ``repr`` and so read back bit-identical; a NaN
-is written as ``null`` and ``±inf`` as the strings ``"inf"``/``"-inf"``.
+is written as ``null`` and ``±inf`` as the strings ``"inf"``/``"-inf"``. The binary form holds
+every float64 as it is in memory.
 
 Crash safety. Chunks are small (``chunk_size``, 64 KiB) and the writer
 flushes the chunk in progress at least every ``flush_interval_s`` (0.5 s) of
@@ -46,6 +49,7 @@ from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
 from circumsense import __version__
+from circumsense.codec import recorded
 from circumsense.config import (
     Config,
     FilterConfig,
@@ -62,12 +66,14 @@ from circumsense.session import SourceDefaults, Step
 
 log = logging.getLogger(__name__)
 
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 #: Formats this reader replays: 1 (log times = t_s, before the view channels), 2.
-READABLE_FORMAT_VERSIONS = (1, 2)
+READABLE_FORMAT_VERSIONS = (1, 2, 3)
 PREFIX = "/circumsense/"
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 TOPICS = ("config", "calibration", "raw_frames", "actuation", "ranges", "zones", "map_updates", "truth", "link")
+#: The raw channels written in the binary form since format 3 (:mod:`circumsense.codec.recorded`); JSON before.
+BINARY_TOPICS = ("raw_frames", "map_updates")
 
 _NUM = {"type": ["number", "null", "string"], "description": "float; null = NaN, \"inf\"/\"-inf\""}
 _ARR = {"type": "array", "items": _NUM}
@@ -318,6 +324,29 @@ def update_from_dict(d: dict[str, Any]) -> MapUpdate:
         compute_s=_dec_float(d["compute_s"]), reasons=tuple(d.get("reasons", ())))
 
 
+def frame_from_payload(payload: dict[str, Any] | bytes, where: str = "/circumsense/raw_frames") -> RawFrame:
+    """A recorded raw frame: the binary form of format 3 (bytes) or the JSON form of formats 1 and 2 (a dict)."""
+    if isinstance(payload, bytes | bytearray | memoryview):
+        return recorded.decode_frame(bytes(payload), where)
+    return frame_from_dict(payload)
+
+
+def update_from_payload(payload: dict[str, Any] | bytes, where: str = "/circumsense/map_updates") -> MapUpdate:
+    """A recorded map update: the binary form of format 3 (bytes) or the JSON form of formats 1 and 2 (a dict)."""
+    if isinstance(payload, bytes | bytearray | memoryview):
+        return recorded.decode_update(bytes(payload), where)
+    return update_from_dict(payload)
+
+
+def update_matches(update: MapUpdate, payload: dict[str, Any] | bytes, where: str = "/circumsense/map_updates"
+                   ) -> bool:
+    """``update`` is the recorded map update ``payload`` (:func:`updates_equal`). A binary payload is compared by
+    its bytes first (the usual case: the same update encodes to the same bytes) and decoded only if they differ."""
+    if isinstance(payload, bytes) and recorded.update_bytes_match(recorded.encode_update(update), payload):
+        return True
+    return updates_equal(update, update_from_payload(payload, where))
+
+
 def updates_equal(a: MapUpdate, b: MapUpdate) -> bool:
     """Bit-identical map updates (NaN equal to NaN), ignoring ``compute_s`` (host timing)."""
     if a.t_s != b.t_s and not (math.isnan(a.t_s) and math.isnan(b.t_s)):
@@ -457,8 +486,11 @@ class SessionChannels:
         self._last_frame: RawFrame | None = None
         self._clock_written = False
         for topic in TOPICS:
-            self._add_channel(PREFIX + topic, SCHEMAS[topic]["title"], "jsonschema",
-                              json.dumps(SCHEMAS[topic]).encode(), "json", key=topic)
+            if self.binary_raw and topic in BINARY_TOPICS:  # no schema: the layout is circumsense.codec.recorded's
+                self._add_channel(PREFIX + topic, "", "", b"", recorded.MESSAGE_ENCODING, key=topic)
+            else:
+                self._add_channel(PREFIX + topic, SCHEMAS[topic]["title"], "jsonschema",
+                                  json.dumps(SCHEMAS[topic]).encode(), "json", key=topic)
         self.views = self._make_views(config, calibration, views)
         if self.views is not None:
             for spec in self.views.channels():
@@ -529,16 +561,20 @@ class SessionChannels:
         data = json.dumps(payload, allow_nan=False, separators=(",", ":")).encode()
         self._emit_topic(topic, log_time_ns, data)
 
-    def _write(self, topic: str, t_s: float, payload: dict[str, Any]) -> None:
-        """Write a raw channel's message whose data time is ``t_s`` (frame clock)."""
-        self._write_ns(topic, self.clock.frame_ns(t_s), payload)
+    def _write(self, topic: str, t_s: float, payload: dict[str, Any] | bytes) -> None:
+        """Write a raw channel's message whose data time is ``t_s`` (frame clock): a JSON payload, or the
+        bytes of a binary channel's."""
+        if isinstance(payload, bytes):
+            self._emit_topic(topic, self.clock.frame_ns(t_s), payload)
+        else:
+            self._write_ns(topic, self.clock.frame_ns(t_s), payload)
         if not self._clock_written and self.clock.offset_ns is not None:
             self._clock_written = True
             self._write_metadata("circumsense.clock", self.clock.metadata())
 
     def write_frame(self, frame: RawFrame) -> None:
         """Record a raw frame (and its actuation when it changed)."""
-        self._write("raw_frames", frame.t_s, frame_to_dict(frame))
+        self._write("raw_frames", frame.t_s, recorded.encode_frame(frame) if self.binary_raw else frame_to_dict(frame))
         self._last_frame = frame
         q = frame.cable_lengths_mm
         if self._last_q is None or q.shape != self._last_q.shape or not np.array_equal(q, self._last_q):
@@ -575,6 +611,9 @@ class SessionChannels:
         return True
 
     wants_truth = True  #: as a session sink: record the simulator's truth when the source has it
+    #: The raw frames and map updates in the binary form (a recording, format 3), else as JSON (the live
+    #: Foxglove server's, which Foxglove decodes and plots).
+    binary_raw = False
 
     def on_step(self, step: Step) -> None:
         """Record one session step: the link reports handed before it, then the frame, its update and truth.
@@ -602,7 +641,8 @@ class SessionChannels:
                                           "zones": to_jsonable(update.zones),
                                           "names": [Zone(int(z)).name for z in update.zones],
                                           "units": self.unit_names[: update.n_units]})
-        self._write("map_updates", update.t_s, update_to_dict(update))
+        self._write("map_updates", update.t_s,
+                    recorded.encode_update(update) if self.binary_raw else update_to_dict(update))
         frame = self._last_frame if self._last_frame is not None and self._last_frame.seq == update.seq else None
         self.write_views(update, frame)
 
@@ -647,7 +687,8 @@ class SessionChannels:
 
 
 class Recorder(SessionChannels):
-    """Write a session to an MCAP file, incrementally (see the module docstring).
+    """Write a session to an MCAP file, incrementally (see the module docstring), format 3: the raw frames and
+    map updates in the binary form of :mod:`circumsense.codec.recorded`.
 
     Parameters
     ----------
@@ -686,13 +727,15 @@ class Recorder(SessionChannels):
             raise
         self.flush()
 
+    binary_raw = True
+
     def _where(self) -> str:
         return str(self.path)
 
     def _register(self, topic: str, schema_name: str, schema_encoding: str, schema_data: bytes,
                   message_encoding: str) -> int:
         key = (schema_name, schema_encoding, schema_data)
-        sid = self._schema_ids.get(key)
+        sid = 0 if not schema_encoding else self._schema_ids.get(key)  # 0: no schema (a binary raw channel)
         if sid is None:
             sid = self._schema_ids[key] = self._writer.register_schema(name=schema_name, encoding=schema_encoding,
                                                                        data=schema_data)
@@ -798,6 +841,7 @@ class RecordingReader:
         wanted = {topic} if isinstance(topic, str) else topic
         channels: dict[int, str] = {}
         json_channels: set[int] = set()
+        binary_channels: set[int] = set()
         try:
             f = open(self.path, "rb")
         except OSError as exc:
@@ -810,10 +854,15 @@ class RecordingReader:
                         channels[record.id] = record.topic
                         if record.message_encoding == "json":
                             json_channels.add(record.id)
+                        elif record.message_encoding == recorded.MESSAGE_ENCODING:
+                            binary_channels.add(record.id)
                         self.topics.add(record.topic)
                     elif isinstance(record, Message):
                         name = channels.get(record.channel_id)
                         if name is not None and (wanted is None or name in wanted):
+                            if record.channel_id in binary_channels:  # format 3's raw frames and updates
+                                yield name, record.log_time, record.data
+                                continue
                             if record.channel_id not in json_channels:
                                 continue  # a view channel (protobuf, CDR): not for replay
                             try:
@@ -837,12 +886,12 @@ class RecordingReader:
     def frames(self) -> Iterator[RawFrame]:
         """Every recorded raw frame, in order."""
         for d in self.messages("raw_frames"):
-            yield frame_from_dict(d)
+            yield frame_from_payload(d)
 
     def map_updates(self) -> Iterator[MapUpdate]:
         """Every recorded map update, in order."""
         for d in self.messages("map_updates"):
-            yield update_from_dict(d)
+            yield update_from_payload(d)
 
     def truth(self) -> Iterator[tuple[int | None, Any]]:
         """``(seq, truth dict)`` for every recorded truth message."""
@@ -981,7 +1030,25 @@ class ReplaySource(SourceDefaults):
         if not self._updates:
             raise RuntimeError("ReplaySource.recorded_update() needs ReplaySource(..., updates=True)")
         payload = self._stream.take("map_updates")
-        return None if payload is None else update_from_dict(payload)
+        return None if payload is None else update_from_payload(payload, self._update_where())
+
+    def recorded_matches(self, update: MapUpdate) -> bool | None:
+        """Whether ``update`` is the map update recorded with the frame :meth:`read` returned last
+        (:func:`update_matches`: by its bytes in a recording of format 3), or None if there is none (or it was
+        taken already).
+
+        Raises
+        ------
+        RuntimeError
+            The source was made without ``updates=True``.
+        """
+        if not self._updates:
+            raise RuntimeError("ReplaySource.recorded_matches() needs ReplaySource(..., updates=True)")
+        payload = self._stream.take("map_updates")
+        return None if payload is None else update_matches(update, payload, self._update_where())
+
+    def _update_where(self) -> str:
+        return f"{self.reader.path}: {PREFIX}map_updates message with raw frame {self._n - 1}"
 
     def read(self, timeout_s: float | None = None) -> RawFrame | None:
         """Next frame (``None`` at the end); with ``pace="recorded"`` waits for its time."""
@@ -993,7 +1060,7 @@ class ReplaySource(SourceDefaults):
             self._done = True
             self._link_reports = []
             return None
-        frame = frame_from_dict(payload)
+        frame = frame_from_payload(payload, f"{self.reader.path}: {PREFIX}raw_frames message {self._n}")
         if self._updates:
             stream.queued("map_updates").clear()  # recorded with earlier frames, and not asked for
         self._link_reports = self._links_up_to(self._n)
