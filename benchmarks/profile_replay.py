@@ -7,8 +7,11 @@ updates of ``circumsense bench``'s replay figure) through the Recorder into a te
 replays it ``--repeat`` times without a profiler (the best wall time, as frames/s and times real
 time, and the time reading the recording alone takes: every frame and map update decoded, nothing
 stepped), then once under cProfile, and prints the functions with the most time including callees.
-cProfile's per-call overhead inflates small functions, so read shares, not absolute times. Figures,
-not assertions; compare two versions by running both here, one after the other.
+cProfile's per-call overhead inflates small functions, so read shares, not absolute times. ``--parts``
+prints instead each part's CPU time per frame on the thread's clock (which other processes do not move):
+the whole replay, mcap's record parser alone, reading (records parsed, frames decoded, updates taken),
+reading and comparing the updates, the pipeline alone. Figures, not assertions; compare two versions by
+running both here, one after the other.
 """
 
 from __future__ import annotations
@@ -18,12 +21,16 @@ import cProfile
 import pstats
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
+
+from mcap.stream_reader import StreamReader
 
 from circumsense.apps.bench import REPLAY_RATE_HZ, synthetic_calibration, synthetic_frames
 from circumsense.apps.replay import replay_recording
-from circumsense.config import load_config
-from circumsense.io.recording import Recorder, ReplaySource
+from circumsense.calibration import Calibration
+from circumsense.config import Config, load_config
+from circumsense.io.recording import Recorder, RecordingReader, ReplaySource
 from circumsense.pipeline import Pipeline
 
 
@@ -42,11 +49,52 @@ def read_all(path: Path) -> int:
     return n
 
 
+def _parts(path: Path, config: Config, calibration: Calibration, repeat: int) -> None:
+    """Each part of a replay, CPU µs per frame on the thread's clock, best of ``repeat``."""
+    frames = list(RecordingReader(path).frames())
+
+    def cpu_us(fn: Callable[[], object]) -> float:
+        best = float("inf")
+        for _ in range(repeat):
+            t0 = time.thread_time()
+            fn()
+            best = min(best, time.thread_time() - t0)
+        return 1e6 * best / len(frames)
+
+    def records() -> None:
+        with open(path, "rb") as f:
+            for _ in StreamReader(f, skip_magic=False).records:
+                pass
+
+    def reading() -> None:  # each frame's update is read with it and dropped undecoded at the next frame
+        for _ in ReplaySource(path, updates=True):
+            pass
+
+    def pipeline_alone() -> None:
+        pipe = Pipeline(config, calibration)
+        for frame in frames:
+            pipe.step(frame)
+
+    pipe = Pipeline(config, calibration)
+    updates = [pipe.step(frame) for frame in frames]
+
+    def reading_and_comparing() -> None:
+        source = ReplaySource(path, updates=True)
+        for update, _ in zip(updates, source, strict=False):
+            source.recorded_matches(update)
+
+    print(f"replay of {len(frames)} frames, CPU us a frame (best of {repeat}): whole replay "
+          f"{cpu_us(lambda: replay_recording(path)):.0f}; mcap's records alone {cpu_us(records):.0f}; reading "
+          f"{cpu_us(reading):.0f}; reading and comparing {cpu_us(reading_and_comparing):.0f}; the pipeline alone "
+          f"{cpu_us(pipeline_alone):.0f}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=30.0, help="length of the recording, s (default 30)")
     ap.add_argument("--top", type=int, default=30, help="rows of the table")
     ap.add_argument("--repeat", type=int, default=3, help="unprofiled replays timed (the best is printed)")
+    ap.add_argument("--parts", action="store_true", help="CPU time per frame of each part, no profile")
     args = ap.parse_args()
     config = load_config()
     calibration = synthetic_calibration(config)
@@ -57,6 +105,9 @@ def main() -> None:
             for frame in synthetic_frames(config, max(1, round(args.seconds * REPLAY_RATE_HZ)), seed=7):
                 recorder.write_frame(frame)
                 recorder.write_update(pipeline.step(frame))
+        if args.parts:
+            _parts(path, config, calibration, max(1, args.repeat))
+            return
         n = result_frames = 0
         best = best_read = float("inf")
         for _ in range(max(1, args.repeat)):
