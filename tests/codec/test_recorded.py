@@ -1,4 +1,4 @@
-"""The binary form of recorded raw frames and map updates (circumsense.codec.recorded, recording format 3)."""
+"""The binary form of recorded map updates (circumsense.codec.recorded, recording format 3)."""
 
 from __future__ import annotations
 
@@ -11,8 +11,7 @@ import pytest
 from circumsense.codec import recorded
 from circumsense.errors import RecordingError
 from circumsense.io.recording import updates_equal
-from circumsense.messages import RawFrame
-from support.io_fakes import make_frame, make_update
+from support.io_fakes import make_update
 
 _ODD = np.array([np.nan, -0.0, np.inf, -np.inf, 5e-324, 1 / 3, -1e300])
 _NAN_PAYLOAD = struct.unpack("<d", struct.pack("<Q", 0x7FF8_0000_DEAD_BEEF))[0]
@@ -24,23 +23,6 @@ def _same(a: object, b: object) -> bool:
         return a is None and b is None
     x, y = np.asarray(a), np.asarray(b)
     return x.dtype == y.dtype and x.shape == y.shape and x.tobytes() == y.tobytes()
-
-
-@pytest.mark.parametrize("extras", ["none", "probe", "all"])
-def test_a_frame_reads_back_bit_for_bit(extras: str) -> None:
-    """Every field, NaN payloads, signed zeros, infinities and subnormals included; absent extras stay absent."""
-    base = make_frame(3, probe=extras != "none")
-    readings = np.concatenate([base.readings_counts, _ODD, [_NAN_PAYLOAD]])
-    frame = dataclasses.replace(
-        base, readings_counts=readings, cable_lengths_mm=np.array([60.0, -0.0, 1 / 7]),
-        dark_counts=readings[::-1].copy() if extras == "all" else None,
-        led_counts=np.arange(readings.shape[0], dtype=float) / 3 if extras == "all" else None,
-        device_t_us=None if extras == "all" else base.device_t_us)
-    back = recorded.decode_frame(recorded.encode_frame(frame))
-    assert (back.t_s, back.seq, back.device_t_us) == (frame.t_s, frame.seq, frame.device_t_us)
-    for name in ("readings_counts", "cable_lengths_mm", "probe_counts", "dark_counts", "led_counts"):
-        assert _same(getattr(back, name), getattr(frame, name)), name
-    back.readings_counts[0] = 1.0  # writable, not a view of the message
 
 
 def test_an_update_reads_back_bit_for_bit_and_matches_by_bytes() -> None:
@@ -70,24 +52,6 @@ def test_an_update_of_another_shape_is_refused() -> None:
 
 
 @pytest.mark.hostile
-@pytest.mark.parametrize("damage", ["short", "layout", "length", "no_readings"])
-def test_damaged_frame_bytes_are_one_clear_error(damage: str) -> None:
-    data = bytearray(recorded.encode_frame(make_frame(1, probe=True)))
-    if damage == "short":
-        data = data[:20]
-    elif damage == "layout":
-        data[0] = 7
-    elif damage == "length":
-        data = data[:-8]
-    else:
-        data[32:36] = struct.pack("<i", -1)
-    with pytest.raises(RecordingError) as err:
-        recorded.decode_frame(bytes(data), "/circumsense/raw_frames message 4")
-    text = str(err.value)
-    assert text.startswith("/circumsense/raw_frames message 4: ") and "\n" not in text
-
-
-@pytest.mark.hostile
 @pytest.mark.parametrize("damage", ["short", "layout", "truncated", "reasons"])
 def test_damaged_update_bytes_are_one_clear_error(damage: str) -> None:
     data = bytearray(recorded.encode_update(make_update(2)))
@@ -105,10 +69,12 @@ def test_damaged_update_bytes_are_one_clear_error(damage: str) -> None:
     assert text.startswith("/circumsense/map_updates message 9: ") and "\n" not in text
 
 
-def test_the_frame_layout_is_the_documented_one() -> None:
-    """The header as the module docstring gives it (a reader in another language follows that text)."""
-    frame = RawFrame(t_s=1.5, seq=7, readings_counts=np.array([1.0, 2.0]), cable_lengths_mm=np.array([60.0]),
-                     device_t_us=None, probe_counts=np.array([3.0, 4.0]))
-    data = recorded.encode_frame(frame)
-    assert struct.unpack_from("<BB6xdqq5i", data) == (1, 0, 1.5, 7, 0, 2, 1, 2, -1, -1)
-    assert np.frombuffer(data, "<f8", offset=52).tolist() == [1.0, 2.0, 60.0, 3.0, 4.0]
+def test_the_update_layout_is_the_documented_one() -> None:
+    """The header and the first arrays as the module docstring gives them (a reader in another language
+    follows that text)."""
+    update = make_update(3)
+    data = recorded.encode_update(update)
+    n, r = update.zones.shape[0], update.T_world_disk.shape[0]
+    assert struct.unpack_from("<B7xdqdII", data) == (1, update.t_s, update.seq, update.compute_s, n, r)
+    assert np.frombuffer(data, "i1", n, 40).tolist() == update.zones.tolist()
+    np.testing.assert_array_equal(np.frombuffer(data, "<f8", n, 40 + 2 * n), update.gap_mm)

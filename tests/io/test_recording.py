@@ -77,6 +77,11 @@ def test_mcap_reader_sees_every_channel_and_count(tmp_path) -> None:
             json.loads(summary.schemas[ch.schema_id].data)
         n = sum(1 for _ in reader.iter_messages(topics=[PREFIX + "raw_frames"]))
         assert n == 25
+        # the raw counts stay readable by any MCAP tool (and plottable in Foxglove): JSON with its schema
+        raw = topics[PREFIX + "raw_frames"]
+        assert raw.message_encoding == "json" and summary.schemas[raw.schema_id].encoding == "jsonschema"
+        _, _, first = next(reader.iter_messages(topics=[PREFIX + "raw_frames"]))
+        assert len(json.loads(first.data)["readings_counts"]) == 4
 
 
 @pytest.mark.parametrize("probe", [False, True], ids=["v1-no-probe", "v2-probe"])

@@ -1,5 +1,5 @@
 """Pure codecs, below every layer that moves bytes: the firmware's wire protocol (:mod:`.wire`), the one
-JSON form of a map update (:mod:`.jsonform`) and the binary form of recorded frames and updates
+JSON form of a map update (:mod:`.jsonform`) and the binary form of recorded map updates
 (:mod:`.recorded`).
 
 Nothing here touches a port, a file or the simulator; ``io/`` (the serial reader) and ``sim/``

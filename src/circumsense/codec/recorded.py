@@ -1,19 +1,13 @@
-"""The compact binary form of a raw frame and of a map update, as recordings of format 3 store them.
+"""The compact binary form of a map update, as recordings of format 3 store them.
 
-A recording's ``/circumsense/raw_frames`` and ``/circumsense/map_updates`` messages (docs/recording.md)
-are the frames and map updates bit for bit: little-endian, every float a float64 as it is in memory
-(NaN payloads, signed zeros and infinities included), with ``message_encoding`` :data:`MESSAGE_ENCODING`
-and no schema. Reading one is a few ``np.frombuffer`` calls, where the JSON of formats 1 and 2 cost a
-Python float per number (~75 µs a frame and its update at 4 units, against ~8 µs). A replay compares
-a re-computed update with the recorded one by their bytes (:func:`update_bytes_match`), decoding only
-when they differ.
-
-Raw frame (:func:`encode_frame`)::
-
-    u8 layout (1), u8 flags (bit 0: device_t_us present), 6 bytes zero,
-    f64 t_s, i64 seq, i64 device_t_us (0 when absent),
-    5 x i32 lengths of readings_counts, cable_lengths_mm, probe_counts, dark_counts, led_counts (-1: None),
-    then those arrays, float64, in that order.
+A recording's ``/circumsense/map_updates`` messages (docs/recording.md) are the map updates bit for
+bit: little-endian, every float a float64 as it is in memory (NaN payloads, signed zeros and
+infinities included), with ``message_encoding`` :data:`MESSAGE_ENCODING` and no schema. Reading one is
+a few ``np.frombuffer`` calls, where the JSON of formats 1 and 2 cost a Python float per number. A
+replay compares a re-computed update with the recorded one by their bytes (:func:`update_bytes_match`),
+decoding only when they differ. The raw frames stay JSON (the jsonschema channel every MCAP tool reads
+and Foxglove plots: the raw counts are what a lab looks at first): they are small, and reading them as
+JSON costs ~12 µs a frame at 4 units (docs/performance.md).
 
 Map update (:func:`encode_update`), ``n`` units and ``r`` rings::
 
@@ -32,13 +26,12 @@ import struct
 import numpy as np
 
 from circumsense.errors import RecordingError
-from circumsense.messages import MapUpdate, RawFrame
+from circumsense.messages import MapUpdate
 
-#: The MCAP ``message_encoding`` of the binary raw channels (format 3).
+#: The MCAP ``message_encoding`` of the binary map updates (format 3).
 MESSAGE_ENCODING = "circumsense.binary"
 LAYOUT = 1
 
-_FRAME_HEAD = struct.Struct("<BB6xdqq5i")
 _UPDATE_HEAD = struct.Struct("<B7xdqdII")
 #: Bytes of the update's header before ``compute_s`` and where ``compute_s`` ends (host timing, not compared).
 _COMPUTE_AT, _COMPUTE_END = 24, 32
@@ -50,49 +43,6 @@ _UPDATE_RAYS = ("p_world_sensor_mm", "o_world_sensor", "p_world_obstacle_mm")
 
 def _f8(a: object) -> bytes:
     return np.ascontiguousarray(a, dtype=_F8).tobytes()
-
-
-def encode_frame(frame: RawFrame) -> bytes:
-    """``frame`` in the binary form (module docstring)."""
-    arrays = (frame.readings_counts, frame.cable_lengths_mm, frame.probe_counts, frame.dark_counts, frame.led_counts)
-    lengths = [-1 if a is None else int(np.size(a)) for a in arrays]
-    device = frame.device_t_us
-    head = _FRAME_HEAD.pack(LAYOUT, device is not None, float(frame.t_s), int(frame.seq),
-                            0 if device is None else int(device), *lengths)
-    return head + b"".join(_f8(a) for a in arrays if a is not None)
-
-
-def decode_frame(data: bytes, where: str = "raw frame") -> RawFrame:
-    """The :class:`RawFrame` of :func:`encode_frame`'s bytes (its arrays writable copies).
-
-    Raises
-    ------
-    RecordingError
-        Another layout, or the bytes are not as long as the header says (naming ``where``).
-    """
-    if len(data) < _FRAME_HEAD.size:
-        raise RecordingError(f"{where}: {len(data)} bytes: expected a binary raw frame of at least "
-                             f"{_FRAME_HEAD.size}")
-    layout, flags, t_s, seq, device, *lengths = _FRAME_HEAD.unpack_from(data)
-    if layout != LAYOUT:
-        raise RecordingError(f"{where}: binary layout {layout}: expected {LAYOUT} (a newer circumsense wrote it?)")
-    if lengths[0] < 0 or lengths[1] < 0:
-        raise RecordingError(f"{where}: header bytes 32-39: array lengths {lengths[:2]}: a frame always has its "
-                             "readings and cable lengths")
-    if _FRAME_HEAD.size + 8 * sum(max(n, 0) for n in lengths) != len(data):
-        raise RecordingError(f"{where}: {len(data)} bytes: the header's array lengths {lengths} expect "
-                             f"{_FRAME_HEAD.size + 8 * sum(max(n, 0) for n in lengths)}")
-    arrays: list[np.ndarray | None] = []
-    at = _FRAME_HEAD.size
-    for n in lengths:
-        if n < 0:
-            arrays.append(None)
-            continue
-        arrays.append(np.frombuffer(data, _F8, n, at).astype(np.float64))
-        at += 8 * n
-    readings, cables, probe, dark, led = arrays
-    return RawFrame(t_s=t_s, seq=seq, readings_counts=readings, cable_lengths_mm=cables,  # type: ignore[arg-type]
-                    device_t_us=device if flags & 1 else None, probe_counts=probe, dark_counts=dark, led_counts=led)
 
 
 def encode_update(update: MapUpdate) -> bytes:
@@ -172,5 +122,4 @@ def update_bytes_match(a: bytes, b: bytes) -> bool:
     return len(a) == len(b) and a[:_COMPUTE_AT] == b[:_COMPUTE_AT] and a[_COMPUTE_END:] == b[_COMPUTE_END:]
 
 
-__all__ = ["LAYOUT", "MESSAGE_ENCODING", "decode_frame", "decode_update", "encode_frame", "encode_update",
-           "update_bytes_match"]
+__all__ = ["LAYOUT", "MESSAGE_ENCODING", "decode_update", "encode_update", "update_bytes_match"]

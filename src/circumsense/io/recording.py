@@ -1,13 +1,13 @@
 """Session recording in MCAP (docs/recording.md), written incrementally and readable after a crash.
 
 Channels (JSON messages, ``message_encoding="json"``, JSON Schema'd; every schema is in
-:data:`SCHEMAS` and documented in docs/recording.md), except the two a replay reads per frame, which
-format 3 writes in the binary form of :mod:`circumsense.codec.recorded` (``message_encoding``
+:data:`SCHEMAS` and documented in docs/recording.md), except the map updates, which format 3 writes
+in the binary form of :mod:`circumsense.codec.recorded` (``message_encoding``
 ``"circumsense.binary"``, no schema; formats 1 and 2 wrote them as JSON, and still read)::
 
     /circumsense/config        once, at start: the Config, so a recording replays alone
     /circumsense/calibration   once, at start: the Calibration
-    /circumsense/raw_frames    every RawFrame (binary; probe, dark and LED readings when the frame has them)
+    /circumsense/raw_frames    every RawFrame (probe, dark and LED readings when the frame has them)
     /circumsense/actuation     the cable lengths, whenever they change
     /circumsense/ranges        filtered readings, gaps, statuses
     /circumsense/zones         zone per unit
@@ -73,7 +73,8 @@ PREFIX = "/circumsense/"
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 TOPICS = ("config", "calibration", "raw_frames", "actuation", "ranges", "zones", "map_updates", "truth", "link")
 #: The raw channels written in the binary form since format 3 (:mod:`circumsense.codec.recorded`); JSON before.
-BINARY_TOPICS = ("raw_frames", "map_updates")
+#: The raw frames stay JSON: every MCAP tool reads them, Foxglove plots the raw counts.
+BINARY_TOPICS = ("map_updates",)
 
 _NUM = {"type": ["number", "null", "string"], "description": "float; null = NaN, \"inf\"/\"-inf\""}
 _ARR = {"type": "array", "items": _NUM}
@@ -325,9 +326,9 @@ def update_from_dict(d: dict[str, Any]) -> MapUpdate:
 
 
 def frame_from_payload(payload: dict[str, Any] | bytes, where: str = "/circumsense/raw_frames") -> RawFrame:
-    """A recorded raw frame: the binary form of format 3 (bytes) or the JSON form of formats 1 and 2 (a dict)."""
+    """A recorded raw frame (JSON in every format; a binary payload is not a frame any circumsense wrote)."""
     if isinstance(payload, bytes | bytearray | memoryview):
-        return recorded.decode_frame(bytes(payload), where)
+        raise RecordingError(f"{where}: a binary message: expected the JSON raw frame every format records")
     return frame_from_dict(payload)
 
 
@@ -574,7 +575,7 @@ class SessionChannels:
 
     def write_frame(self, frame: RawFrame) -> None:
         """Record a raw frame (and its actuation when it changed)."""
-        self._write("raw_frames", frame.t_s, recorded.encode_frame(frame) if self.binary_raw else frame_to_dict(frame))
+        self._write("raw_frames", frame.t_s, frame_to_dict(frame))
         self._last_frame = frame
         q = frame.cable_lengths_mm
         if self._last_q is None or q.shape != self._last_q.shape or not np.array_equal(q, self._last_q):
@@ -611,8 +612,8 @@ class SessionChannels:
         return True
 
     wants_truth = True  #: as a session sink: record the simulator's truth when the source has it
-    #: The raw frames and map updates in the binary form (a recording, format 3), else as JSON (the live
-    #: Foxglove server's, which Foxglove decodes and plots).
+    #: The map updates in the binary form (a recording, format 3), else as JSON (the live Foxglove
+    #: server's, which Foxglove decodes and plots).
     binary_raw = False
 
     def on_step(self, step: Step) -> None:
@@ -860,7 +861,7 @@ class RecordingReader:
                     elif isinstance(record, Message):
                         name = channels.get(record.channel_id)
                         if name is not None and (wanted is None or name in wanted):
-                            if record.channel_id in binary_channels:  # format 3's raw frames and updates
+                            if record.channel_id in binary_channels:  # format 3's map updates
                                 yield name, record.log_time, record.data
                                 continue
                             if record.channel_id not in json_channels:
