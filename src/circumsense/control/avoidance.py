@@ -8,7 +8,8 @@ and of the insertion (mm). The controller solves
 
     minimise   ½ (x − x_cmd)ᵀ W (x − x_cmd) + ½ λ |x|² + ½ w Σ_soft max(0, g_k x − h_k)²
     subject to g_k x ≤ max(γ (d_k − d_intrusion), 0)     every body–obstacle pair k   (hard)
-               o_jᵀ J_ring(j) x ≤ 0                       every UNKNOWN unit / blind direction j
+               o_jᵀ J_ring(j) x ≤ max(γ_f (f_j − d_intrusion), 0)   every unit j's ray
+               o_bᵀ J_ring(b) x ≤ 0                       every blind direction b
                |Δq_i(x)| ≤ q̇_max dt                      every cable i
                θ_k ≤ θ_max (inscribed polygon)            every segment k
                ds between 0 and the commanded insertion step
@@ -22,7 +23,9 @@ fraction ``γ = k dt`` of its margin per step, so it approaches the stop distanc
 exponentially and never crosses it. The hard damper stops at the intrusion
 distance ("never drive into an intrusion"); the *soft* one, with target the
 warning distance, is a penalty: the body leaves or avoids the warning zone
-where the other constraints allow it. ``x = 0`` satisfies every hard row, so
+where the other constraints allow it. ``f_j`` is the free space unit ``j``'s ray has
+shown, read from its gap *interval* (:func:`ray_free_space_mm`): the point
+estimate errs far on tissue darker than the calibration target. ``x = 0`` satisfies every hard row, so
 the problem is always feasible and the fallback when blocked is to stop.
 
 The QP (diagonal Hessian, soft rows as slacks) is solved exactly as a
@@ -48,7 +51,7 @@ from circumsense.errors import ConfigError
 from circumsense.kinematics import Robot
 from circumsense.mapping.clearance import default_body_radius_mm, point_chord_distances
 from circumsense.mapping.obstacle_map import ObstacleMap
-from circumsense.messages import FloatArray, Zone
+from circumsense.messages import FloatArray, MapUpdate, RangeStatus, Zone
 from circumsense.sensing import SensorLayout
 
 
@@ -71,7 +74,7 @@ class AvoidanceParams:
     approach_gain_per_s : float
         Velocity-damper gain k, 1/s: a clearance margin shrinks at most by ``k dt`` of itself per step.
     free_space_gain_per_s : float
-        The same for the free space a unit's ray has seen (its gap, or the max distance when out of range), 1/s.
+        The same for the free space a unit's ray has shown (:func:`ray_free_space_mm`), 1/s.
     influence_mm : float
         Obstacle points farther than ``warning_mm + influence_mm`` from the body are ignored, mm.
     warning_weight : float
@@ -189,6 +192,61 @@ class ControlStep:
     n_constraints: int
     modified: bool
     compute_s: float
+
+
+def ray_free_space_mm(update: MapUpdate | None, n_units: int) -> FloatArray:
+    """The free space each unit's ray has shown, mm: how far a ring may approach along that ray.
+
+    A reading gives a gap *interval* ``gap_min_mm .. gap_max_mm`` (the same reading from the darkest,
+    most tilted and from the brightest tissue ``[tissue]`` admits) and the point estimate ``gap_mm``
+    (calibration-like tissue), which errs far on dark tissue. Per unit:
+
+    - **no free space (0)** where the unit is ``UNKNOWN``, has no estimate, or its interval reaches
+      contact (``gap_min_mm == 0``: the near field cannot exclude that the reading comes from tissue
+      past the sensor's peak, or even the darkest tissue would be nearer than the band). Such a unit
+      forbids motion *along its ray* only; the ring may still move sideways or away from it;
+    - **the near end** ``min(gap_min_mm, gap_mm)`` where the reading is inside the calibrated band
+      (``IN_RANGE``; ``CONTACT`` gives 0): the darkest tissue is never farther than this;
+    - **the point estimate** (the ranging's max distance) where the reading is beyond the band
+      (``OUT_OF_RANGE``). There the near end is about the band's far edge (~2.8 mm on the shipped
+      units) whatever is in view, so taking it would cap every motion toward a ray that sees nothing
+      at a few mm/s, the escape from tissue moving in among them (docs/avoidance.md measures it);
+      dark tissue beyond the band is met by the near end once it enters the band.
+
+    Parameters
+    ----------
+    update : MapUpdate or None
+        The map as of now (:meth:`ObstacleMap.at`); None (no frame yet): no free space anywhere.
+    n_units : int
+        Units of the layout (the length of the result when ``update`` is None).
+
+    Returns
+    -------
+    ndarray, shape (n_units,)
+        Free space per unit along its outward ray, mm (>= 0, finite).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from circumsense.messages import MapUpdate, RangeStatus, Zone
+    >>> n = 4
+    >>> u = MapUpdate(t_s=0.0, seq=0, zones=np.array([Zone.WARNING, Zone.INTRUSION, Zone.SAFE, Zone.UNKNOWN], np.int8),
+    ...               gap_mm=np.array([2.14, 5.0, 5.0, np.nan]), gap_min_mm=np.array([1.5, 0.0, 2.8, np.nan]),
+    ...               gap_max_mm=np.array([3.1, np.inf, np.inf, np.nan]),
+    ...               status=np.array([RangeStatus.IN_RANGE, RangeStatus.OUT_OF_RANGE, RangeStatus.OUT_OF_RANGE,
+    ...                                RangeStatus.INVALID], np.int8),
+    ...               filtered_counts=np.zeros(n), p_world_sensor_mm=np.zeros((n, 3)), o_world_sensor=np.zeros((n, 3)),
+    ...               p_world_obstacle_mm=np.zeros((n, 3)), T_world_disk=np.zeros((1, 4, 4)))
+    >>> ray_free_space_mm(u, n).tolist()
+    [1.5, 0.0, 5.0, 0.0]
+    """
+    if update is None:
+        return np.zeros(n_units)
+    in_band = (update.status == RangeStatus.IN_RANGE) | (update.status == RangeStatus.CONTACT)
+    free = np.where(in_band, np.fmin(update.gap_min_mm, update.gap_mm), update.gap_mm)
+    # NaN compares False: a unit without an interval is caught by the finiteness test below
+    no_free = (update.zones == Zone.UNKNOWN) | (update.gap_min_mm <= 0.0) | ~np.isfinite(free)
+    return np.where(no_free, 0.0, np.maximum(free, 0.0))
 
 
 def _blind_directions(layout: SensorLayout, half_fov_rad: float, step_rad: float = math.radians(15.0)
@@ -336,14 +394,14 @@ class AvoidanceController:
                   ) -> tuple[FloatArray, FloatArray]:
         """Free-space rows along every unit's ray and every blind direction: ``oᵀ J_ring x <= h``.
 
-        A unit's reading is evidence of free space up to its gap (the ranging's
-        max distance when out of range); the ring's disk may approach along the
-        ray by a velocity damper on that evidence, and not at all where the unit
-        is ``UNKNOWN`` (gap NaN) or no unit looks (blind directions).
+        A unit's reading is evidence of free space along its ray (:func:`ray_free_space_mm`: the
+        interval's near end inside the band, the max distance beyond it, none where the interval
+        reaches contact or the unit is ``UNKNOWN``); the ring's disk may approach along the ray by a
+        velocity damper on that evidence, and not at all where there is none or no unit looks
+        (blind directions). ``o`` is the unit's outward ray in the world frame, ``J_ring`` the
+        ring disk origin's Jacobian (mm per unit of ``x``).
         """
-        gap = obstacle_map.clearance_mm(t_now_s)
-        zones = obstacle_map.zones(t_now_s)
-        free = np.where((zones == Zone.UNKNOWN) | ~np.isfinite(gap), 0.0, gap)
+        free = ray_free_space_mm(obstacle_map.at(t_now_s), obstacle_map.n_units)
         T_ring = T_disks[self._ring_disk_row]
         ring = self.layout.ring_of_unit
         o = np.einsum("kij,kj->ki", T_ring[ring, :3, :3], self.layout.o_disk_sensor)
