@@ -1,4 +1,4 @@
-"""The controller reads each unit's gap *interval*, not the point estimate, for the free space along its ray.
+"""The free space along each unit's ray: none where the gap *interval* reaches contact, the point estimate elsewhere.
 
 Every map here comes from the simulator's rings through Pipeline.step with the shipped ``[tissue]``
 range (albedo 0.2-0.6 against the 0.35 calibration target, tilt up to 45°) and the near field the
@@ -125,26 +125,21 @@ def test_a_ray_that_sees_nothing_is_not_throttled_to_its_near_end() -> None:
     assert _tip_ring_motion(m, u.t_s, _toward(o), 1) @ o > 2.0 * gamma * (lo - ctrl.intrusion_mm)
 
 
-@pytest.mark.parametrize(("albedo", "tilt_deg"), [(DARKEST, 0.0), (DARKEST, 45.0), (0.35, 0.0), (0.6, 0.0)])
-def test_in_the_band_the_free_space_never_exceeds_the_true_gap(albedo: float, tilt_deg: float) -> None:
-    """Plates held at 1.0-2.5 mm in front of eight units, on tissue across ``[tissue]``: wherever a unit's
-    reading is inside the band, the free space along its ray is at most the true gap, on every frame
-    after the windows filled. The point estimate is not (the premise: on the darkest tissue it reads
-    far by more than 0.3 mm), which is why the controller does not use it there."""
+def test_squeezed_ring_retreats_toward_tissue_whose_near_end_is_inside_the_stop_distance() -> None:
+    """Calibration tissue 1.2 mm in front of the tip ring's unit 0 (INTRUSION) and 2.6 mm in front of the
+    opposite unit 4 (WARNING, inside the band), held straight: the ring retreats from the near side toward
+    the far one. The far unit's interval reaches down to ~1.35 mm, inside the stop distance (1.75 mm):
+    taken as its free space it forbids exactly that retreat (the bulge runs spent more time in intrusion
+    so); the point estimate, 2.6 mm, allows it."""
+    far_unit = TIP_UNIT + 4
     gaps: list[float | None] = [None] * CONFIG.n_units
-    units = list(range(TIP_UNIT, TIP_UNIT + 8))
-    for k, unit in enumerate(units):
-        gaps[unit] = 1.0 + 1.5 * k / 7
-    _, updates, truths = simring.run("multi", simring.plates(CONFIG, gaps, albedo=albedo, tilt_deg=tilt_deg),
-                                     SEED, 1.5)
-    warm = round(simring.arrival_s(gaps) * CONFIG.rate_hz) + simring.warm_up_frames(CONFIG)
-    in_band_frames, over = 0, 0.0
-    for u, truth in zip(updates[warm:], truths[warm:], strict=True):
-        free = ray_free_space_mm(u, CONFIG.n_units)[units]
-        in_band = u.status[units] == RangeStatus.IN_RANGE
-        in_band_frames += int(in_band.sum())
-        assert (free[in_band] <= truth.gap_mm[units][in_band] + 1e-9).all()
-        over = max(over, float(np.max(np.where(in_band, u.gap_mm[units] - truth.gap_mm[units], -np.inf))))
-    assert in_band_frames > 100
-    if albedo == DARKEST and tilt_deg == 0.0:
-        assert over > 0.3
+    gaps[TIP_UNIT], gaps[far_unit] = 1.2, 2.6
+    pipe, updates, _ = simring.run("multi", simring.plates(CONFIG, gaps), SEED, 1.5)
+    u = updates[-1]
+    ctrl = AvoidanceController(CONFIG)
+    assert u.zones[TIP_UNIT] == Zone.INTRUSION and u.zones[far_unit] == Zone.WARNING
+    assert u.status[far_unit] == RangeStatus.IN_RANGE
+    assert u.gap_min_mm[far_unit] < ctrl.intrusion_mm < u.gap_mm[far_unit]
+    o = ctrl.layout.o_disk_sensor[TIP_UNIT]
+    assert ctrl.layout.o_disk_sensor[far_unit] @ o == pytest.approx(-1.0)
+    assert _tip_ring_motion(pipe.map, u.t_s, MotionCommand(np.zeros((2, 2))), 30) @ o < -0.2

@@ -24,8 +24,9 @@ exponentially and never crosses it. The hard damper stops at the intrusion
 distance ("never drive into an intrusion"); the *soft* one, with target the
 warning distance, is a penalty: the body leaves or avoids the warning zone
 where the other constraints allow it. ``f_j`` is the free space unit ``j``'s ray has
-shown, read from its gap *interval* (:func:`ray_free_space_mm`): the point
-estimate errs far on tissue darker than the calibration target. ``x = 0`` satisfies every hard row, so
+shown (:func:`ray_free_space_mm`): its gap, and none where its gap *interval*
+reaches contact (on dark tissue the point estimate may by then read beyond the
+band). ``x = 0`` satisfies every hard row, so
 the problem is always feasible and the fallback when blocked is to stop.
 
 The QP (diagonal Hessian, soft rows as slacks) is solved exactly as a
@@ -51,7 +52,7 @@ from circumsense.errors import ConfigError
 from circumsense.kinematics import Robot
 from circumsense.mapping.clearance import default_body_radius_mm, point_chord_distances
 from circumsense.mapping.obstacle_map import ObstacleMap
-from circumsense.messages import FloatArray, MapUpdate, RangeStatus, Zone
+from circumsense.messages import FloatArray, MapUpdate, Zone
 from circumsense.sensing import SensorLayout
 
 
@@ -202,16 +203,17 @@ def ray_free_space_mm(update: MapUpdate | None, n_units: int) -> FloatArray:
     (calibration-like tissue), which errs far on dark tissue. Per unit:
 
     - **no free space (0)** where the unit is ``UNKNOWN``, has no estimate, or its interval reaches
-      contact (``gap_min_mm == 0``: the near field cannot exclude that the reading comes from tissue
-      past the sensor's peak, or even the darkest tissue would be nearer than the band). Such a unit
-      forbids motion *along its ray* only; the ring may still move sideways or away from it;
-    - **the near end** ``min(gap_min_mm, gap_mm)`` where the reading is inside the calibrated band
-      (``IN_RANGE``; ``CONTACT`` gives 0): the darkest tissue is never farther than this;
-    - **the point estimate** (the ranging's max distance) where the reading is beyond the band
-      (``OUT_OF_RANGE``). There the near end is about the band's far edge (~2.8 mm on the shipped
-      units) whatever is in view, so taking it would cap every motion toward a ray that sees nothing
-      at a few mm/s, the escape from tissue moving in among them (docs/avoidance.md measures it);
-      dark tissue beyond the band is met by the near end once it enters the band.
+      contact (``gap_min_mm == 0``): the near field cannot exclude that the reading comes from tissue
+      past the sensor's peak (a reading that rose to the darkest tissue's peak and fell back), or
+      even the darkest tissue would be nearer than the band. Dark tissue that came near and backed
+      off reads so, while its point estimate already says "beyond the band" (the max distance, no
+      obstacle point). Such a unit forbids motion *along its ray* only; the ring may still move
+      sideways or away from it;
+    - **the point estimate** elsewhere (the max distance beyond the band). The interval's near end is
+      not taken: beyond the band it is about the band's far edge (~2.8 mm on the shipped units)
+      whatever is in view, and inside it calibration tissue at 2.7 mm has its near end at ~1.5 mm,
+      so either would forbid or throttle the escape of a ring that tissue moving in pushes toward
+      such rays (measured in docs/avoidance.md: more time in intrusion, no fewer contacts).
 
     Parameters
     ----------
@@ -238,13 +240,12 @@ def ray_free_space_mm(update: MapUpdate | None, n_units: int) -> FloatArray:
     ...               filtered_counts=np.zeros(n), p_world_sensor_mm=np.zeros((n, 3)), o_world_sensor=np.zeros((n, 3)),
     ...               p_world_obstacle_mm=np.zeros((n, 3)), T_world_disk=np.zeros((1, 4, 4)))
     >>> ray_free_space_mm(u, n).tolist()
-    [1.5, 0.0, 5.0, 0.0]
+    [2.14, 0.0, 5.0, 0.0]
     """
     if update is None:
         return np.zeros(n_units)
-    in_band = (update.status == RangeStatus.IN_RANGE) | (update.status == RangeStatus.CONTACT)
-    free = np.where(in_band, np.fmin(update.gap_min_mm, update.gap_mm), update.gap_mm)
-    # NaN compares False: a unit without an interval is caught by the finiteness test below
+    free = update.gap_mm
+    # NaN compares False: a unit without an interval is caught by the finiteness test
     no_free = (update.zones == Zone.UNKNOWN) | (update.gap_min_mm <= 0.0) | ~np.isfinite(free)
     return np.where(no_free, 0.0, np.maximum(free, 0.0))
 
@@ -394,9 +395,9 @@ class AvoidanceController:
                   ) -> tuple[FloatArray, FloatArray]:
         """Free-space rows along every unit's ray and every blind direction: ``oᵀ J_ring x <= h``.
 
-        A unit's reading is evidence of free space along its ray (:func:`ray_free_space_mm`: the
-        interval's near end inside the band, the max distance beyond it, none where the interval
-        reaches contact or the unit is ``UNKNOWN``); the ring's disk may approach along the ray by a
+        A unit's reading is evidence of free space along its ray (:func:`ray_free_space_mm`: its
+        gap, the max distance beyond the band, none where the interval reaches contact or the unit
+        is ``UNKNOWN``); the ring's disk may approach along the ray by a
         velocity damper on that evidence, and not at all where there is none or no unit looks
         (blind directions). ``o`` is the unit's outward ray in the world frame, ``J_ring`` the
         ring disk origin's Jacobian (mm per unit of ``x``).
