@@ -1,4 +1,5 @@
-"""The free space along each unit's ray: none where the gap *interval* reaches contact, the point estimate elsewhere.
+"""The free space along each unit's ray: none where the gap *interval* reaches contact, its near end beyond the
+band for a moment after, the point estimate elsewhere.
 
 Every map here comes from the simulator's rings through Pipeline.step with the shipped ``[tissue]``
 range (albedo 0.2-0.6 against the 0.35 calibration target, tilt up to 45°) and the near field the
@@ -10,6 +11,7 @@ beyond the band: the max distance).
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Callable
 from functools import cache
@@ -20,6 +22,7 @@ import pytest
 from circumsense.control.avoidance import AvoidanceController, MotionCommand, ray_free_space_mm
 from circumsense.mapping import ObstacleMap
 from circumsense.messages import MapUpdate, RangeStatus, Zone
+from circumsense.pipeline import Pipeline
 from circumsense.sim import MovingPlate, World
 from support import simring
 
@@ -66,9 +69,11 @@ def _toward(o: np.ndarray, angle_rad: float = 0.0) -> MotionCommand:
     return MotionCommand(np.array([[0.5 * math.cos(phi), 0.5 * math.sin(phi)]] * 2))
 
 
-def _tip_ring_motion(m: ObstacleMap, t_s: float, cmd: MotionCommand, steps: int) -> np.ndarray:
-    """Displacement of the tip ring's disk (world frame, mm) after ``steps`` control steps on a map held still."""
-    ctrl = AvoidanceController(CONFIG)
+def _tip_ring_motion(m: ObstacleMap, t_s: float, cmd: MotionCommand, steps: int,
+                     ctrl: AvoidanceController | None = None) -> np.ndarray:
+    """Displacement of the tip ring's disk (world frame, mm) after ``steps`` control steps on a map held still
+    (by ``ctrl``, default a fresh controller)."""
+    ctrl = AvoidanceController(CONFIG) if ctrl is None else ctrl
     q0 = q = ctrl.robot.straight_cable_lengths()
     for _ in range(steps):
         q = ctrl.step(t_s, DT, q, 0.0, cmd, m).cable_lengths_mm
@@ -143,3 +148,48 @@ def test_squeezed_ring_retreats_toward_tissue_whose_near_end_is_inside_the_stop_
     o = ctrl.layout.o_disk_sensor[TIP_UNIT]
     assert ctrl.layout.o_disk_sensor[far_unit] @ o == pytest.approx(-1.0)
     assert _tip_ring_motion(pipe.map, u.t_s, MotionCommand(np.zeros((2, 2))), 30) @ o < -0.2
+
+
+def test_dark_tissue_whose_interval_left_contact_a_moment_ago_is_approached_slowly() -> None:
+    """The darkest tissue came to 1.4 mm and backed off to 3.2 mm, where its reading proves the far side
+    (the interval leaves contact, the zone turns SAFE) but reads beyond the band. The controller, having
+    followed the map frame by frame, lets the tip ring approach along that ray within ``contact_memory_s``
+    only by the damper on the interval's near end (~2.4 mm), not on the max distance: a fresh controller on
+    the same map (no memory) moves more than twice as far in one step, and so does this one once the
+    memory has lapsed. (In a bulge run the ring rushed back at ~9 mm/s into dark tissue 2.7 mm away that
+    way, faster than the filtered reading followed, and touched.)"""
+    _, p, o_world = simring.straight_rays(CONFIG)
+    world = World((MovingPlate(p[TIP_UNIT], -o_world[TIP_UNIT], _near_then_back(1.4, 3.2), radius_mm=2.0,
+                               albedo=DARKEST, direction=o_world[TIP_UNIT]),))
+    sim = simring.source("multi", world, SEED)
+    pipe = Pipeline(CONFIG, simring.calibration("multi", SEED))
+    ctrl = AvoidanceController(CONFIG)
+    q = ctrl.robot.straight_cable_lengths()
+    o = ctrl.layout.o_disk_sensor[TIP_UNIT]
+    gamma = ctrl.params.free_space_gain_per_s * DT
+    last_contact_s = math.nan  # the last frame whose interval reached contact
+    checked: list[float] = []
+    for frame, _ in sim.frames(2.6):
+        u = pipe.step(frame)
+        ctrl.step(u.t_s, DT, q, 0.0, MotionCommand(np.zeros((2, 2))), pipe.map)  # it follows the map
+        if u.gap_min_mm[TIP_UNIT] <= 0.0:
+            last_contact_s = u.t_s
+            continue
+        due = (0.4, ctrl.params.contact_memory_s + 0.2)
+        if len(checked) == 2 or not u.t_s >= last_contact_s + due[len(checked)]:
+            continue
+        within = not checked
+        assert u.zones[TIP_UNIT] == Zone.SAFE and u.status[TIP_UNIT] == RangeStatus.OUT_OF_RANGE
+        lo = float(u.gap_min_mm[TIP_UNIT])
+        assert ctrl.intrusion_mm < lo < CONFIG.ranging.max_distance_mm - 2.0
+        assert pipe.map.obstacle_points(u.t_s, max_age_s=0.5)[0].shape[0] == 0
+        bound = gamma * (lo - ctrl.intrusion_mm)
+        step = _tip_ring_motion(pipe.map, u.t_s, _toward(o), 1, copy.deepcopy(ctrl)) @ o
+        fresh = _tip_ring_motion(pipe.map, u.t_s, _toward(o), 1) @ o
+        assert fresh > 2.0 * bound
+        if within:
+            assert step < 1.2 * bound + 1e-6
+        else:
+            assert step > 2.0 * bound
+        checked.append(u.t_s)
+    assert 0.8 < last_contact_s < 1.2 and len(checked) == 2

@@ -24,9 +24,10 @@ exponentially and never crosses it. The hard damper stops at the intrusion
 distance ("never drive into an intrusion"); the *soft* one, with target the
 warning distance, is a penalty: the body leaves or avoids the warning zone
 where the other constraints allow it. ``f_j`` is the free space unit ``j``'s ray has
-shown (:func:`ray_free_space_mm`): its gap, and none where its gap *interval*
+shown (:func:`ray_free_space_mm`): its gap, none where its gap *interval*
 reaches contact (on dark tissue the point estimate may by then read beyond the
-band). ``x = 0`` satisfies every hard row, so
+band), and beyond the band the interval's near end for ``contact_memory_s``
+after that. ``x = 0`` satisfies every hard row, so
 the problem is always feasible and the fallback when blocked is to stop.
 
 The QP (diagonal Hessian, soft rows as slacks) is solved exactly as a
@@ -52,7 +53,7 @@ from circumsense.errors import ConfigError
 from circumsense.kinematics import Robot
 from circumsense.mapping.clearance import default_body_radius_mm, point_chord_distances
 from circumsense.mapping.obstacle_map import ObstacleMap
-from circumsense.messages import FloatArray, MapUpdate, Zone
+from circumsense.messages import BoolArray, FloatArray, MapUpdate, RangeStatus, Zone
 from circumsense.sensing import SensorLayout
 
 
@@ -94,6 +95,9 @@ class AvoidanceParams:
         ring farther than this from every unit are *blind* and treated as unknown.
     max_point_age_s : float or None
         Forget remembered points older than this, s (None: the map's ``max_age_s``).
+    contact_memory_s : float
+        For this long after a unit's gap interval last reached contact, its ray's free space beyond
+        the band is the interval's near end, not the max distance, s (:func:`ray_free_space_mm`).
     azimuth_bins : int
         Per body section, the closest point in each of this many azimuth sectors becomes a constraint.
     theta_facets : int
@@ -114,6 +118,7 @@ class AvoidanceParams:
     damping: float = 1e-3
     unit_half_fov_rad: float = math.radians(30.0)
     max_point_age_s: float | None = 0.5
+    contact_memory_s: float = 1.0
     azimuth_bins: int = 6
     theta_facets: int = 16
 
@@ -127,6 +132,9 @@ class AvoidanceParams:
             raise ConfigError(f"AvoidanceParams.theta_max_rad = {self.theta_max_rad!r}: expected 0 < θ_max <= π rad")
         if self.body_radius_mm is not None and not (math.isfinite(self.body_radius_mm) and self.body_radius_mm > 0):
             raise ConfigError(f"AvoidanceParams.body_radius_mm = {self.body_radius_mm!r}: expected a radius > 0 mm")
+        if not (math.isfinite(self.contact_memory_s) and self.contact_memory_s >= 0):
+            raise ConfigError(f"AvoidanceParams.contact_memory_s = {self.contact_memory_s!r}: expected a finite "
+                              "number >= 0 s")
         if not (math.isfinite(self.margin_mm) and self.margin_mm >= 0):
             raise ConfigError(f"AvoidanceParams.margin_mm = {self.margin_mm!r}: expected a finite number >= 0 mm")
         if self.azimuth_bins < 1 or self.theta_facets < 3:
@@ -195,7 +203,8 @@ class ControlStep:
     compute_s: float
 
 
-def ray_free_space_mm(update: MapUpdate | None, n_units: int) -> FloatArray:
+def ray_free_space_mm(update: MapUpdate | None, n_units: int, recent_contact: BoolArray | None = None
+                      ) -> FloatArray:
     """The free space each unit's ray has shown, mm: how far a ring may approach along that ray.
 
     A reading gives a gap *interval* ``gap_min_mm .. gap_max_mm`` (the same reading from the darkest,
@@ -209,11 +218,15 @@ def ray_free_space_mm(update: MapUpdate | None, n_units: int) -> FloatArray:
       off reads so, while its point estimate already says "beyond the band" (the max distance, no
       obstacle point). Such a unit forbids motion *along its ray* only; the ring may still move
       sideways or away from it;
-    - **the point estimate** elsewhere (the max distance beyond the band). The interval's near end is
-      not taken: beyond the band it is about the band's far edge (~2.8 mm on the shipped units)
-      whatever is in view, and inside it calibration tissue at 2.7 mm has its near end at ~1.5 mm,
-      so either would forbid or throttle the escape of a ring that tissue moving in pushes toward
-      such rays (measured in docs/avoidance.md: more time in intrusion, no fewer contacts).
+    - **the interval's near end** where the reading is beyond the band and the unit is in
+      ``recent_contact`` (its interval reached contact a moment ago): the tissue that was there may
+      be dark tissue just beyond the band's edge, and the max distance would let the ring rush back
+      at it faster than the filtered reading follows;
+    - **the point estimate** elsewhere (the max distance beyond the band). The near end is not taken
+      there: beyond the band it is about the band's far edge (~2.8 mm on the shipped units) whatever
+      is in view, and inside it calibration tissue at 2.6 mm has its near end at ~1.35 mm, so either
+      would forbid or throttle the escape of a ring that tissue moving in pushes toward such rays
+      (measured in docs/avoidance.md: more time in intrusion, no fewer contacts).
 
     Parameters
     ----------
@@ -221,6 +234,9 @@ def ray_free_space_mm(update: MapUpdate | None, n_units: int) -> FloatArray:
         The map as of now (:meth:`ObstacleMap.at`); None (no frame yet): no free space anywhere.
     n_units : int
         Units of the layout (the length of the result when ``update`` is None).
+    recent_contact : ndarray of bool, shape (n_units,), optional
+        Units whose interval reached contact recently (the controller keeps this for
+        ``AvoidanceParams.contact_memory_s``); default none.
 
     Returns
     -------
@@ -231,20 +247,25 @@ def ray_free_space_mm(update: MapUpdate | None, n_units: int) -> FloatArray:
     --------
     >>> import numpy as np
     >>> from circumsense.messages import MapUpdate, RangeStatus, Zone
-    >>> n = 4
-    >>> u = MapUpdate(t_s=0.0, seq=0, zones=np.array([Zone.WARNING, Zone.INTRUSION, Zone.SAFE, Zone.UNKNOWN], np.int8),
-    ...               gap_mm=np.array([2.14, 5.0, 5.0, np.nan]), gap_min_mm=np.array([1.5, 0.0, 2.8, np.nan]),
-    ...               gap_max_mm=np.array([3.1, np.inf, np.inf, np.nan]),
-    ...               status=np.array([RangeStatus.IN_RANGE, RangeStatus.OUT_OF_RANGE, RangeStatus.OUT_OF_RANGE,
-    ...                                RangeStatus.INVALID], np.int8),
+    >>> n = 5
+    >>> zones = np.array([Zone.WARNING, Zone.INTRUSION, Zone.SAFE, Zone.SAFE, Zone.UNKNOWN], np.int8)
+    >>> status = np.array([RangeStatus.IN_RANGE] + [RangeStatus.OUT_OF_RANGE] * 3 + [RangeStatus.INVALID], np.int8)
+    >>> u = MapUpdate(t_s=0.0, seq=0, zones=zones, gap_mm=np.array([2.14, 5.0, 5.0, 5.0, np.nan]),
+    ...               gap_min_mm=np.array([1.5, 0.0, 2.8, 2.2, np.nan]),
+    ...               gap_max_mm=np.array([3.1, np.inf, np.inf, np.inf, np.nan]), status=status,
     ...               filtered_counts=np.zeros(n), p_world_sensor_mm=np.zeros((n, 3)), o_world_sensor=np.zeros((n, 3)),
     ...               p_world_obstacle_mm=np.zeros((n, 3)), T_world_disk=np.zeros((1, 4, 4)))
     >>> ray_free_space_mm(u, n).tolist()
-    [2.14, 0.0, 5.0, 0.0]
+    [2.14, 0.0, 5.0, 5.0, 0.0]
+    >>> ray_free_space_mm(u, n, recent_contact=np.array([False, True, False, True, False])).tolist()
+    [2.14, 0.0, 5.0, 2.2, 0.0]
     """
     if update is None:
         return np.zeros(n_units)
     free = update.gap_mm
+    if recent_contact is not None:
+        beyond = update.status == RangeStatus.OUT_OF_RANGE
+        free = np.where(recent_contact & beyond, np.fmin(update.gap_min_mm, free), free)
     # NaN compares False: a unit without an interval is caught by the finiteness test
     no_free = (update.zones == Zone.UNKNOWN) | (update.gap_min_mm <= 0.0) | ~np.isfinite(free)
     return np.where(no_free, 0.0, np.maximum(free, 0.0))
@@ -308,6 +329,8 @@ class AvoidanceController:
         self._dt = 1.0 / config.rate_hz
         self._ins_t: deque[float] = deque()
         self._ins_s: deque[float] = deque()
+        #: Per unit, when its gap interval last reached contact (s, the map's clock; -inf: never).
+        self._contact_t_s = np.full(self.layout.n_units, -math.inf)
 
     # -- limits ------------------------------------------------------------------------------------
     def _limit_rows(self, u: FloatArray, dt_s: float) -> tuple[FloatArray, FloatArray]:
@@ -346,9 +369,10 @@ class AvoidanceController:
             self._ins_s.popleft()
 
     def reset(self) -> None:
-        """Forget the insertion history (a new run)."""
+        """Forget the insertion history and when each unit's interval last reached contact (a new run)."""
         self._ins_t.clear()
         self._ins_s.clear()
+        self._contact_t_s[:] = -math.inf
 
     def _points(self, obstacle_map: ObstacleMap, t_now_s: float, s_mm: float) -> FloatArray:
         pts, age, _ = obstacle_map.obstacle_points(t_now_s, max_age_s=self.params.max_point_age_s)
@@ -397,12 +421,19 @@ class AvoidanceController:
 
         A unit's reading is evidence of free space along its ray (:func:`ray_free_space_mm`: its
         gap, the max distance beyond the band, none where the interval reaches contact or the unit
-        is ``UNKNOWN``); the ring's disk may approach along the ray by a
+        is ``UNKNOWN``, the interval's near end beyond the band for ``contact_memory_s`` after it
+        last reached contact); the ring's disk may approach along the ray by a
         velocity damper on that evidence, and not at all where there is none or no unit looks
         (blind directions). ``o`` is the unit's outward ray in the world frame, ``J_ring`` the
         ring disk origin's Jacobian (mm per unit of ``x``).
         """
-        free = ray_free_space_mm(obstacle_map.at(t_now_s), obstacle_map.n_units)
+        update = obstacle_map.at(t_now_s)
+        recent = None
+        if update is not None:
+            at_contact = (update.gap_min_mm <= 0.0) & (update.zones != Zone.UNKNOWN)
+            self._contact_t_s[at_contact] = update.t_s
+            recent = (update.t_s - self._contact_t_s) <= self.params.contact_memory_s
+        free = ray_free_space_mm(update, obstacle_map.n_units, recent)
         T_ring = T_disks[self._ring_disk_row]
         ring = self.layout.ring_of_unit
         o = np.einsum("kij,kj->ki", T_ring[ring, :3, :3], self.layout.o_disk_sensor)

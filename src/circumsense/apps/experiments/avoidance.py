@@ -12,7 +12,7 @@ error of the commanded motion, controller compute time per frame.
 
 The same again on the darkest tissue of the default ``[tissue]`` range (albedo 0.2,
 ``avoidance_darkest_tissue``), where the point estimate the controller's remembered points
-come from errs far (its ray free space has none where the gap interval reaches contact).
+come from errs far (its ray free space reads the gap interval where it reaches contact).
 Quick: 1 run per scenario and tissue (the whole quick run of every section must stay < 1 min);
 full: 50, and 20 on the darkest tissue. Runs are spread over up to two worker processes; each
 run depends only on its own seed, so the figures do not depend on the
@@ -145,7 +145,8 @@ def run(ctx: ExperimentContext) -> SectionResult:
         "",
         "The same scenarios and seeds. The controller's remembered points and its free space along a ray come "
         "from the point estimate `gap_mm`, which errs far on dark tissue, except that a ray whose gap interval "
-        "reaches contact gives no free space (docs/avoidance.md).",
+        "reaches contact gives no free space, and beyond the band its near end for a second after "
+        "(docs/avoidance.md).",
         "",
         report_table(dark),
         "",
