@@ -19,7 +19,8 @@ from functools import cache
 import numpy as np
 import pytest
 
-from circumsense.control.avoidance import AvoidanceController, MotionCommand, ray_free_space_mm
+from circumsense.control.avoidance import AvoidanceController, AvoidanceParams, MotionCommand, ray_free_space_mm
+from circumsense.errors import ConfigError
 from circumsense.mapping import ObstacleMap
 from circumsense.messages import MapUpdate, RangeStatus, Zone
 from circumsense.pipeline import Pipeline
@@ -193,3 +194,9 @@ def test_dark_tissue_whose_interval_left_contact_a_moment_ago_is_approached_slow
             assert step > 2.0 * bound
         checked.append(u.t_s)
     assert 0.8 < last_contact_s < 1.2 and len(checked) == 2
+
+
+@pytest.mark.parametrize("value", [-0.1, math.nan, math.inf])
+def test_contact_memory_must_be_a_finite_time(value: float) -> None:
+    with pytest.raises(ConfigError, match=r"AvoidanceParams\.contact_memory_s = .*expected a finite number >= 0 s"):
+        AvoidanceParams(contact_memory_s=value)
