@@ -116,9 +116,13 @@ class HealthMonitor:
         ``config.health`` thresholds, ring membership of each unit.
     curves : Curves
         The units' calibrated curves, in unit order (for the band check).
+    dark_reference_counts : ndarray, shape (n_units,), optional
+        Each unit's dark level on the calibration stage (``fingerprint.dark_counts``; NaN: unmeasured):
+        the dark-level check starts from it on the first frame, so a detector stuck before the session
+        is caught too. Without it a unit's reference is its own first ``fingerprint_frames`` frames.
     """
 
-    def __init__(self, config: Config, curves: Curves) -> None:
+    def __init__(self, config: Config, curves: Curves, dark_reference_counts: FloatArray | None = None) -> None:
         h = config.health
         self.h = h
         self.enabled = h.enabled
@@ -170,6 +174,12 @@ class HealthMonitor:
         self._dark_ref: FloatArray = np.full(n, np.nan)  # NaN until the unit's own frames have made it
         self._dark_ref_needed = h.fingerprint_frames
         self._dark_ref_pending = True  # some unit has no reference yet
+        if dark_reference_counts is not None:
+            calibrated = np.asarray(dark_reference_counts, dtype=np.float64)
+            if calibrated.shape != (n,):
+                raise ValueError(f"HealthMonitor: dark_reference_counts has shape {calibrated.shape}: expected ({n},)")
+            self._dark_ref = np.where(np.isfinite(calibrated), calibrated, np.nan)
+            self._dark_ref_pending = bool(np.isnan(self._dark_ref).any())
         self._dark_shift = np.zeros(n)
         self._dark_run = np.zeros(n, dtype=np.int64)
         self._dark_ok_run = np.zeros(n, dtype=np.int64)
@@ -537,7 +547,7 @@ class HealthMonitor:
                           f"{h.dark_max_counts:.0f} (ambient light, a stuck detector, or an input held high)")
             elif self._dark_moved[u] and self._last_dark is not None:
                 reason = (f"dark level moved: {self._last_dark[u]:.0f} counts with the LED off against "
-                          f"{self._dark_ref[u]:.0f}, its lowest this session ({self._dark_shift[u]:+.0f} with the "
+                          f"its reference {self._dark_ref[u]:.0f} ({self._dark_shift[u]:+.0f} with the "
                           f"ring's common "
                           f"change taken out, more than {h.dark_shift_max_counts:g}): a detector stuck at a "
                           "constant current, or light on this unit alone")

@@ -33,6 +33,7 @@ Each update carries the host time the frame cost (``MapUpdate.compute_s``).
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import replace
 
@@ -154,7 +155,8 @@ class Pipeline:
         # The near field's spike-proof reading: the fast path's own median when it has that window.
         same = config.filter.fast_window == NEAR_MEDIAN_WINDOW
         self.near = None if same else median_init(config.n_units, NEAR_MEDIAN_WINDOW)
-        self.health = HealthMonitor(config, curves)
+        dark = [u.fingerprint.dark_counts for u in self.calibration.units]
+        self.health = HealthMonitor(config, curves, np.array([math.nan if d is None else float(d) for d in dark]))
         self.led_reference = LedReference(config, self.calibration)
         self.ranger = Ranger(curves, config.ranging.max_distance_mm, config.tissue.scale_min, config.tissue.scale_max)
         self.zone_rule = ZoneRule(config, curves)

@@ -94,8 +94,8 @@ def test_json_round_trip(calib: tuple[Calibration, Path], tmp_path: Path) -> Non
                                     "residual_std", "sigma_gap_mm_at_band", "max_sigma_mm", "valid_band",
                                     "floor_reading", "clip_gap_mm", "near_field", "fingerprint", "candidates",
                                     "n_points", "excluded", "points"}
-    assert set(doc["units"][0]["fingerprint"]) == {"led_current_counts", "reference_floor_counts", "peak_reading",
-                                                   "peak_gap_mm", "known_state"}
+    assert set(doc["units"][0]["fingerprint"]) == {"led_current_counts", "reference_floor_counts", "dark_counts",
+                                                   "peak_reading", "peak_gap_mm", "known_state"}
     c2 = load_calibration(out)
     assert c2.names == c.names and c2.provenance == c.provenance and c2.reading_unit == "counts"
     for u, u2 in zip(c.units, c2.units, strict=True):

@@ -348,4 +348,4 @@ def test_light_on_the_ring_at_start_only_does_not_keep_its_units_unknown() -> No
     assert f[16:40].any(), "the lamp's going is a move of the dark level: flagged first"
     assert not f[120:200].any(), np.argwhere(f[120:200])
     assert f[205:, 1].all() and not f[205:, [0, 2, 3]].any()
-    assert "its lowest this session" in mon.reasons()[1]
+    assert "against its reference" in mon.reasons()[1]

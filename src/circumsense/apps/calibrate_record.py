@@ -70,13 +70,16 @@ class RecordedPoints:
     readings_counts: np.ndarray
     n_frames: np.ndarray
     interrupted: bool = False
-    led_current_counts: np.ndarray | None = None  #: each unit's mean LED current over the session (v3 frames)
+    led_current_counts: np.ndarray | None = None  #: each unit's median LED current over the session (v3 frames)
+    dark_counts: np.ndarray | None = None  #: each unit's median LED-off conversion over the session (v3 frames)
 
 
 def average_frames(source: Source, k_frames: int, channels: Sequence[int], timeout_s: float = 2.0,
-                   led_rows: list[np.ndarray] | None = None) -> tuple[np.ndarray, int]:
+                   led_rows: list[np.ndarray] | None = None, dark_rows: list[np.ndarray] | None = None
+                   ) -> tuple[np.ndarray, int]:
     """Mean reading per unit over the next ``k_frames`` frames (NaN readings skipped); each frame's LED
-    currents (wire protocol v3) are appended to ``led_rows`` when it is given.
+    currents and LED-off conversions (wire protocol v3) are appended to ``led_rows`` and ``dark_rows``
+    when they are given.
 
     Returns
     -------
@@ -94,6 +97,8 @@ def average_frames(source: Source, k_frames: int, channels: Sequence[int], timeo
         rows.append(_unit_values(frame, ch))
         if led_rows is not None and frame.led_counts is not None:
             led_rows.append(np.asarray(frame.led_counts, dtype=np.float64)[ch])
+        if dark_rows is not None and frame.dark_counts is not None:
+            dark_rows.append(np.asarray(frame.dark_counts, dtype=np.float64)[ch])
     if not rows:
         return np.full(ch.shape[0], np.nan), 0
     with warnings.catch_warnings():
@@ -209,6 +214,7 @@ def record_points(source: Source, channels: Sequence[int], *, k_frames: int = 20
     reads: list[np.ndarray] = []
     counts: list[int] = []
     led_rows: list[np.ndarray] = []
+    dark_rows: list[np.ndarray] = []
     lines = _lines(stdin)
     grid = list(distances_mm) if distances_mm is not None else None
     what = "the stage goes there" if stage is not None else "move the stage there"
@@ -247,7 +253,7 @@ def record_points(source: Source, channels: Sequence[int], *, k_frames: int = 20
                                            "while the stage moved")
             else:
                 _discard_pending(source)
-            mean, n = average_frames(source, k_frames, channels, led_rows=led_rows)
+            mean, n = average_frames(source, k_frames, channels, led_rows=led_rows, dark_rows=dark_rows)
             if n == 0:
                 raise CalibrationError(f"point {i + 1} at {d} mm: no frames from the source within 2 s; "
                                        "is the ring connected (circumsense run --port ...)?")
@@ -262,9 +268,12 @@ def record_points(source: Source, channels: Sequence[int], *, k_frames: int = 20
         out.flush()
     n_units = len(channels)
     led = None if not led_rows else np.median(np.vstack(led_rows), axis=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # a unit with no dark conversion at all: NaN
+        dark = None if not dark_rows else np.nanmedian(np.vstack(dark_rows), axis=0)
     return RecordedPoints(np.asarray(dist, dtype=np.float64),
                           np.asarray(reads, dtype=np.float64).reshape(-1, n_units),
-                          np.asarray(counts, dtype=np.int64), interrupted, led)
+                          np.asarray(counts, dtype=np.int64), interrupted, led, dark)
 
 
 def _parse_grid(text: str) -> list[float]:
@@ -352,7 +361,9 @@ def _run_record(args: argparse.Namespace) -> int:
                      comment=f"circumsense calibrate record --port {args.port}, "
                              f"{args.frames} frames averaged per point"
                              + (", interrupted" if pts.interrupted else ""),
-                     led_current_counts=None if pts.led_current_counts is None else pts.led_current_counts.tolist())
+                     led_current_counts=None if pts.led_current_counts is None else pts.led_current_counts.tolist(),
+                     dark_counts=None if pts.dark_counts is None or not np.isfinite(pts.dark_counts).all()
+                     else pts.dark_counts.tolist())
     print(f"circumsense: wrote {pts.distance_mm.shape[0]} points to {out}; next: "
           f"circumsense calibrate fit {out} --out calibration.json", flush=True)
     return 130 if pts.interrupted else 0

@@ -33,7 +33,12 @@ from circumsense.calibration.model import (
     reading_from_gap,
     slope_from_gap,
 )
-from circumsense.calibration.points import read_led_fingerprints, read_points_csv, write_points_csv
+from circumsense.calibration.points import (
+    read_dark_fingerprints,
+    read_led_fingerprints,
+    read_points_csv,
+    write_points_csv,
+)
 from circumsense.calibration.power_law import PowerLawParams
 from circumsense.calibration.unit import (
     NEAR_MEASURED,
@@ -75,6 +80,7 @@ __all__ = [
     "gap_from_reading",
     "jacobian_wrt_params",
     "load_calibration",
+    "read_dark_fingerprints",
     "read_led_fingerprints",
     "read_points_csv",
     "reading_from_gap",

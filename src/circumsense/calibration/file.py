@@ -144,6 +144,19 @@ class Calibration:
         units = tuple(by_name[n] if n in by_name else self.unit(n) for n in names)  # unit(): the error
         return replace(self, units=units, provenance=dict(self.provenance))
 
+    def with_dark_fingerprints(self, dark_counts: Sequence[float | None]) -> Calibration:
+        """This calibration with each unit's dark level on the stage, counts (None: unmeasured).
+
+        ``calibrate record`` measures it (the mean LED-off conversion of protocol v3 frames); the run-time
+        dark-level check starts from it (:class:`circumsense.health.HealthMonitor`).
+        """
+        if len(dark_counts) != len(self.units):
+            raise CalibrationError(f"{len(dark_counts)} dark levels for {len(self.units)} units")
+        units = tuple(replace(u, fingerprint=replace(u.fingerprint, dark_counts=None if c is None
+                                                     or not math.isfinite(c) else round(float(c), 3)))
+                      for u, c in zip(self.units, dark_counts, strict=True))
+        return replace(self, units=units)
+
     def with_led_fingerprints(self, led_current_counts: Sequence[float | None]) -> Calibration:
         """This calibration with each unit's LED current, counts, as its fingerprint (None: unmeasured).
 
@@ -223,7 +236,7 @@ def _unit_to_dict(u: UnitCalibration) -> dict[str, Any]:
                        "gap_far_mm": u.band.gap_far_mm},
         "floor_reading": u.floor_reading, "clip_gap_mm": u.clip_gap_mm, "near_field": near,
         "fingerprint": {"led_current_counts": fp.led_current_counts,
-                        "reference_floor_counts": fp.reference_floor_counts,
+                        "reference_floor_counts": fp.reference_floor_counts, "dark_counts": fp.dark_counts,
                         "peak_reading": fp.peak_reading, "peak_gap_mm": fp.peak_gap_mm,
                         "known_state": None if fp.known_state is None else
                         {"gap_mm": fp.known_state.gap_mm, "reading": fp.known_state.reading}},
@@ -507,6 +520,7 @@ def _fingerprint(doc: _Doc, u: dict[str, Any], path: str) -> Fingerprint:
     return Fingerprint(
         led_current_counts=doc.opt_number(ft, "led_current_counts", f"{path}.led_current_counts"),
         reference_floor_counts=doc.opt_number(ft, "reference_floor_counts", f"{path}.reference_floor_counts"),
+        dark_counts=doc.opt_number(ft, "dark_counts", f"{path}.dark_counts"),
         peak_reading=doc.opt_number(ft, "peak_reading", f"{path}.peak_reading"),
         peak_gap_mm=doc.opt_number(ft, "peak_gap_mm", f"{path}.peak_gap_mm"), known_state=known)
 

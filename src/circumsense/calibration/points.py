@@ -11,10 +11,12 @@ reading (ADC counts, volts, ...), and their header names become the unit
 names. Readings are returned as ``(n_points, n_units)``.
 
 ``calibrate record`` on a ring that sends LED currents (wire protocol v3) adds
-one comment line with each unit's mean LED current over the session, in the
-unit columns' order (the units' fingerprint, :mod:`circumsense.fingerprint`)::
+two comment lines, in the unit columns' order: each unit's median LED current
+over the session (its fingerprint, :mod:`circumsense.fingerprint`) and its median
+conversion with the LED off (its dark level, where the dark-level check starts)::
 
     # led_current_counts: 59.41,60.12,58.40,59.83
+    # dark_counts: 9.00,12.00,5.00,14.00
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from circumsense.errors import CalibrationError, read_user_file
 
 DISTANCE_COLUMN = "distance_mm"
 LED_COMMENT = "led_current_counts:"
+DARK_COMMENT = "dark_counts:"
 #: Fewest rows a points file must have (the smallest model needs 4 distances).
 MIN_ROWS = 4
 
@@ -105,27 +108,43 @@ def read_led_fingerprints(path: str | Path, n_units: int) -> list[float] | None:
     CalibrationError
         A line that is not ``n_units`` finite numbers, naming the line.
     """
+    return _read_unit_line(path, n_units, LED_COMMENT, "LED currents")
+
+
+def read_dark_fingerprints(path: str | Path, n_units: int) -> list[float] | None:
+    """The ``# dark_counts:`` line of a points file (None: no such line): each unit's LED-off level.
+
+    Raises
+    ------
+    CalibrationError
+        A line that is not ``n_units`` finite numbers, naming the line.
+    """
+    return _read_unit_line(path, n_units, DARK_COMMENT, "dark levels")
+
+
+def _read_unit_line(path: str | Path, n_units: int, key: str, what: str) -> list[float] | None:
     p = Path(path)
     text = read_user_file(p, "calibration points", CalibrationError, encoding="utf-8-sig")
     for i, line in enumerate(text.splitlines(), start=1):
         body = line.lstrip().lstrip("#").strip()
-        if not line.lstrip().startswith("#") or not body.startswith(LED_COMMENT):
+        if not line.lstrip().startswith("#") or not body.startswith(key):
             continue
-        cells = [c.strip() for c in body[len(LED_COMMENT):].split(",")]
+        cells = [c.strip() for c in body[len(key):].split(",")]
         try:
             values = [float(c) for c in cells]
         except ValueError:
             values = []
         if len(values) != n_units or not all(math.isfinite(v) and v >= 0 for v in values):
-            raise CalibrationError(f"{p}: line {i}: {line.strip()!r}: expected '# {LED_COMMENT} ' and {n_units} "
-                                   "LED currents >= 0, comma-separated, one per unit column")
+            raise CalibrationError(f"{p}: line {i}: {line.strip()!r}: expected '# {key} ' and {n_units} "
+                                   f"{what} >= 0, comma-separated, one per unit column")
         return values
     return None
 
 
 def write_points_csv(path: str | Path, distance_mm: ArrayLike, readings: ArrayLike,
                      names: Sequence[str], *, comment: str = "",
-                     led_current_counts: Sequence[float] | None = None) -> None:
+                     led_current_counts: Sequence[float] | None = None,
+                     dark_counts: Sequence[float] | None = None) -> None:
     """Write calibration points in the layout :func:`read_points_csv` reads.
 
     Parameters
@@ -138,6 +157,8 @@ def write_points_csv(path: str | Path, distance_mm: ArrayLike, readings: ArrayLi
         Written first as ``#`` lines (e.g. the source of the points).
     led_current_counts : sequence of float, optional
         Each unit's LED current over the session (the fingerprint line).
+    dark_counts : sequence of float, optional
+        Each unit's LED-off conversion over the session (its dark level).
     """
     d = np.asarray(distance_mm, dtype=np.float64)
     v = np.asarray(readings, dtype=np.float64)
@@ -151,6 +172,8 @@ def write_points_csv(path: str | Path, distance_mm: ArrayLike, readings: ArrayLi
             f.write(f"# {line}\n")
         if led_current_counts is not None:
             f.write(f"# {LED_COMMENT} " + ",".join(f"{float(c):.3f}" for c in led_current_counts) + "\n")
+        if dark_counts is not None:
+            f.write(f"# {DARK_COMMENT} " + ",".join(f"{float(c):.3f}" for c in dark_counts) + "\n")
         w = csv.writer(f, lineterminator="\n")
         w.writerow([DISTANCE_COLUMN, *names])
         for di, row in zip(d, v, strict=True):

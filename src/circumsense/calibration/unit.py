@@ -86,6 +86,9 @@ class Fingerprint:
 
     led_current_counts: float | None = None
     reference_floor_counts: float | None = None
+    #: The unit's conversion with its LED off on the stage (wire protocol v3), counts: its own dark level,
+    #: the dark-level check's first reference (circumsense.health).
+    dark_counts: float | None = None
     peak_reading: float | None = None
     peak_gap_mm: float | None = None
     known_state: KnownState | None = None

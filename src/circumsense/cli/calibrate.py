@@ -246,7 +246,7 @@ def _run_fit(args: argparse.Namespace) -> int:
 
     import numpy as np
 
-    from circumsense.calibration import fit_calibration, read_led_fingerprints, read_points_csv
+    from circumsense.calibration import fit_calibration, read_dark_fingerprints, read_led_fingerprints, read_points_csv
     from circumsense.cli.argtypes import check_output_file
     from circumsense.errors import CalibrationError
 
@@ -258,6 +258,7 @@ def _run_fit(args: argparse.Namespace) -> int:
                                f"candidate), not --model {args.model}")
     distance_mm, readings, names = read_points_csv(args.points)
     led = read_led_fingerprints(args.points, len(names))
+    dark = read_dark_fingerprints(args.points, len(names))
     if args.units:
         unknown = [n for n in args.units if n not in names]
         if unknown:
@@ -267,6 +268,7 @@ def _run_fit(args: argparse.Namespace) -> int:
         cols = [names.index(n) for n in args.units]
         readings, names = readings[:, cols], tuple(args.units)
         led = None if led is None else [led[c] for c in cols]
+        dark = None if dark is None else [dark[c] for c in cols]
     full_scale = getattr(args, "full_scale", UNO_FULL_SCALE if args.reading_unit == "counts" else "auto")
     t0 = time.perf_counter()
     if sys.stderr.isatty():  # a progress line for a person waiting; logs get the end line's time
@@ -283,6 +285,8 @@ def _run_fit(args: argparse.Namespace) -> int:
         raise CalibrationError(f"{args.points}: {exc}{hint}") from None
     if led is not None:
         calibration = calibration.with_led_fingerprints(led)
+    if dark is not None:
+        calibration = calibration.with_dark_fingerprints(dark)
     fit_s = time.perf_counter() - t0
     print(format_table(calibration))
     failed = calibration.failed

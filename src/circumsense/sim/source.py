@@ -323,6 +323,8 @@ class SimSource:
                                        f"stage seed {seed if seed is not None else 'derived'}")
         if pts.led_current_counts is not None:
             calib = calib.with_led_fingerprints(list(pts.led_current_counts))
+        if pts.dark_counts is not None:
+            calib = calib.with_dark_fingerprints(list(pts.dark_counts))
         return pts, calib
 
     def stage_points(self, seed: int | None = None, distance_mm: FloatArray | None = None,
@@ -356,7 +358,11 @@ class SimSource:
         n_samples = pts.readings_counts.shape[0] * samples_per_point
         led = current_counts + rng.normal(0.0, math.sqrt(p.sense_white_var_counts2 + 1 / 12) / math.sqrt(n_samples),
                                           current_counts.shape)
-        return replace(pts, readings_counts=pts.readings_counts - dark, led_current_counts=led)
+        # the mean LED-off conversion over the session, as calibrate record measures it (the dark-level
+        # check's first reference)
+        dark_mean = dark + rng.normal(0.0, math.sqrt(p.sense_white_var_counts2 + 1 / 12) / math.sqrt(n_samples),
+                                      dark.shape)
+        return replace(pts, readings_counts=pts.readings_counts - dark, led_current_counts=led, dark_counts=dark_mean)
 
 
 class SimFrameSource(SourceDefaults):

@@ -31,6 +31,7 @@ class StagePoints:
     samples_per_point: int
     albedo: float
     led_current_counts: FloatArray | None = None
+    dark_counts: FloatArray | None = None  #: with LED switching, each unit's mean LED-off conversion, counts
 
 
 def default_stage_distances(n_points: int = 60, near_mm: float = 0.0, far_mm: float = 6.0) -> FloatArray:
