@@ -82,9 +82,6 @@ from circumsense.ranging import curve_sign, reading_at_or_nearer
 
 log = logging.getLogger("circumsense.health")
 
-#: Weight of each frame in a unit's smoothed dark level, which its dark reference follows down (a time
-#: constant of 16 frames: the reference sits ~0.2 counts below the level's mean, not at its noise's floor).
-DARK_FOLLOW_ALPHA = 1.0 / 16.0
 #: Set bits of every 16-bit history of the probe check (a popcount table).
 _POPCOUNT = np.array([bin(i).count("1") for i in range(1 << 16)], dtype=np.int64)
 #: A unit's last change "never" happened: far in the future, so it is never called stuck.
@@ -166,9 +163,8 @@ class HealthMonitor:
         self._led_bad = self._dark_bad = self._none
         self._led_stays_on = False
         self.shared_line = config.led_line == "shared"  #: every LED on one line, one current for the line
-        # Each unit's dark level (LED off) over the session's first frames, its reference afterwards; the
-        # reference then follows the unit's smoothed dark level down (light there at start, since gone).
-        self._dark_smooth: FloatArray = np.full(n, np.nan)
+        # Each unit's dark level (LED off) on the calibration stage, or over the session's first frames where
+        # the calibration has none: its reference.
         self._dark_ref_sum = np.zeros(n)
         self._dark_ref_frames = np.zeros(n, dtype=np.int64)
         self._dark_ref: FloatArray = np.full(n, np.nan)  # NaN until the unit's own frames have made it
@@ -350,7 +346,7 @@ class HealthMonitor:
 
     def _dark_level(self, dark: FloatArray) -> None:
         """The dark-level check (module docstring): a unit whose LED-off conversion moved from its reference
-        (its level over the first frames, following its smoothed level down afterwards) by more than
+        (its calibrated dark level, or its level over the session's first frames) by more than
         ``h.dark_shift_max_counts``, the ring's common change taken out, for ``h.dark_shift_frames`` frames
         in a row."""
         h = self.h
@@ -365,14 +361,10 @@ class HealthMonitor:
                 self._dark_ref = np.where(done, self._dark_ref_sum / np.maximum(self._dark_ref_frames, 1),
                                           self._dark_ref)
                 self._dark_ref_pending = bool(np.isnan(self._dark_ref).any())
-        # Less light than the reference was taken in (a lamp on the ring at start, the robot then inserted)
-        # is not a fault: the reference follows the smoothed level down, never up. A detector stuck at a
-        # constant current *below* its dark level is then followed too; above it, it is still caught.
-        usable = np.isfinite(dark) & (dark < h.dark_max_counts) & np.isfinite(self._dark_ref)
-        smooth = np.where(np.isnan(self._dark_smooth), self._dark_ref,
-                          self._dark_smooth + DARK_FOLLOW_ALPHA * (dark - self._dark_smooth))
-        self._dark_smooth = np.where(usable, smooth, self._dark_smooth)
-        self._dark_ref = np.fmin(self._dark_ref, self._dark_smooth)
+        # The reference never follows the level: a reference that followed it down (to forgive light that
+        # was there when it was taken) followed a detector stuck below it too, and read safe (review:
+        # a lamp on every unit, one stuck at 60 counts, then the lamp off: 349 false-safe frames of 440).
+        # A calibrated reference is taken on the stage, not in the session's first light.
         d = dark - self._dark_ref  # NaN where the unit has no reference yet: no verdict, not in the median
         # each ring's median change, NaN (missing, or a shorter ring's padding) left out: one sort of a
         # (rings, largest ring) table, the NaNs sorted last
@@ -387,8 +379,12 @@ class HealthMonitor:
         # many: a level sitting near the limit must not flicker between unknown and a reading of nothing.
         out = shift > h.dark_shift_max_counts  # NaN compares False
         back = shift <= 0.5 * h.dark_shift_max_counts
-        self._dark_run = np.where(out, self._dark_run + 1, 0)
-        self._dark_ok_run = np.where(back, self._dark_ok_run + 1, 0)
+        # a frame without a verdict (the unit's dark conversion missing) holds both runs: alternate missing
+        # conversions must not keep a stuck unit from ever reaching dark_shift_frames (review: 165 false
+        # safes with every 2nd dark conversion NaN)
+        verdict = np.isfinite(shift)
+        self._dark_run = np.where(out, self._dark_run + 1, np.where(verdict, 0, self._dark_run))
+        self._dark_ok_run = np.where(back, self._dark_ok_run + 1, np.where(verdict, 0, self._dark_ok_run))
         self._dark_moved = (self._dark_moved & (self._dark_ok_run < h.dark_shift_frames)) | \
             (self._dark_run >= h.dark_shift_frames)
 

@@ -326,26 +326,64 @@ def test_one_unit_missing_or_bright_from_power_on_leaves_the_others_dark_level_c
     assert not bad[1] and not bad[2]
 
 
-def test_light_on_the_ring_at_start_only_does_not_keep_its_units_unknown() -> None:
-    """The robot started on the bench under a lamp (30-200 counts, unevenly, in the first frames) and then
-    inserted: the dark references were taken in that light. Less light than the reference is no fault, so
-    each reference follows its unit's dark level down and every unit recovers (review: all four stayed
-    unknown to the end). A detector of unit 1 stuck 20 counts above its dark level later is still caught."""
-    mon = HealthMonitor(CONFIG, _curves(_calibration()))
+def _dark_session(mon: HealthMonitor, darks: list[np.ndarray], seed: int = 11) -> np.ndarray:
+    """Unhealthy flags of each frame, nothing in view, for the given dark conversions."""
     n = CONFIG.n_units
-    rng = np.random.default_rng(11)
-    base = np.array([9.0, 12.0, 5.0, 14.0])[:n]
-    lamp = np.array([120.0, 60.0, 30.0, 200.0])[:n]
+    rng = np.random.default_rng(seed)
     flagged = []
-    for k in range(300):
-        dark = base + (lamp if k < 16 else 0.0) + rng.normal(0, 1.0, n)
-        if k >= 200:
-            dark[1] = base[1] + 20.0 + rng.normal(0, 1.0)
+    for k, dark in enumerate(darks):
         reading = np.full(n, 2.0) + rng.normal(0, 1.0, n)
         bad = mon.check(k / 100, k, reading, reading, np.isfinite(reading), dark + 35.0, dark, np.full(n, 58.0))
         flagged.append(bad.copy())
-    f = np.array(flagged)
-    assert f[16:40].any(), "the lamp's going is a move of the dark level: flagged first"
-    assert not f[120:200].any(), np.argwhere(f[120:200])
-    assert f[205:, 1].all() and not f[205:, [0, 2, 3]].any()
-    assert "against its reference" in mon.reasons()[1]
+    return np.array(flagged)
+
+
+BASE_DARK = np.array([9.0, 12.0, 5.0, 14.0])
+
+
+def test_light_on_the_ring_at_start_only_keeps_no_unit_unknown_with_calibrated_dark_levels() -> None:
+    """The robot started on the bench under a lamp (30-200 counts, unevenly, in the first frames) and then
+    inserted. Referenced to the dark levels of the calibration file, the units are unknown while the
+    light is on them and recover when it goes (referenced to those first frames they stayed unknown to
+    the end: the review's case, the price of a calibration without dark levels)."""
+    n = CONFIG.n_units
+    rng = np.random.default_rng(12)
+    lamp = np.array([120.0, 60.0, 30.0, 200.0])[:n]
+    darks = [BASE_DARK[:n] + (lamp if k < 16 else 0.0) + rng.normal(0, 1.0, n) for k in range(120)]
+    f = _dark_session(HealthMonitor(CONFIG, _curves(_calibration()), dark_reference_counts=BASE_DARK[:n]), darks)
+    assert f[:16].any() and not f[20:].any(), np.argwhere(f[20:])
+    session = _dark_session(HealthMonitor(CONFIG, _curves(_calibration())), darks)
+    assert session[60:].any(), "referenced to the lit first frames, a unit stays unknown"
+
+
+def test_a_detector_stuck_below_the_reference_is_not_followed_when_the_light_goes() -> None:
+    """A lamp lights every unit (+100 counts) from the start, so the session's references hold it; unit 0's
+    detector sticks at 60 counts; then the lamp goes off. The stuck unit must stay unknown throughout
+    (review: a reference that followed the dark level down followed it too and read safe)."""
+    n = CONFIG.n_units
+    rng = np.random.default_rng(13)
+    darks = []
+    for k in range(200):
+        dark = BASE_DARK[:n] + (100.0 if k < 120 else 0.0) + rng.normal(0, 1.0, n)
+        if k >= 60:
+            dark[0] = 60.0 + rng.normal(0, 1.0)
+        darks.append(dark)
+    f = _dark_session(HealthMonitor(CONFIG, _curves(_calibration())), darks)
+    assert f[62:, 0].all() and not f[20:60].any()
+
+
+def test_a_missing_dark_conversion_every_other_frame_does_not_hide_a_stuck_detector() -> None:
+    """A frame with no dark conversion holds the check's count of frames in a row (review: reset, it let a
+    unit stuck at 100 counts with every 2nd dark conversion NaN read safe)."""
+    n = CONFIG.n_units
+    rng = np.random.default_rng(14)
+    darks = []
+    for k in range(120):
+        dark = BASE_DARK[:n] + rng.normal(0, 1.0, n)
+        if k >= 40:
+            dark[0] = 100.0 + rng.normal(0, 1.0)
+            if k % 2:
+                dark[0] = np.nan
+        darks.append(dark)
+    f = _dark_session(HealthMonitor(CONFIG, _curves(_calibration())), darks)
+    assert f[44:, 0].all() and not f[20:, 1:].any()
