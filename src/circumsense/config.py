@@ -154,6 +154,11 @@ class HealthConfig:
     fingerprint_tolerance_frac: float = 0.01  #: a unit's ring-relative LED current off by more: not the unit
     drift_max_frac: float = 0.35  #: LED current off its reference by more: unknown (within: rescaled)
     drift_smoothing_frames: int = 8  #: time constant of the LED current's running mean, frames
+    #: one LED line (sampling.led_line = "shared"): its current's running mean off its reference by more:
+    #: every unit unknown (an LED shorted or weakened, or the supply moved: the line cannot tell which)
+    led_line_tolerance_frac: float = 0.03
+    #: an LED's current risen past its reference by more: unknown (a shorted LED draws ~1.3x and gives no light)
+    led_rise_max_frac: float = 0.15
 
 
 @dataclass(frozen=True)
@@ -491,6 +496,10 @@ def _health_from(file: str, doc: dict[str, Any]) -> HealthConfig:
         drift_max_frac=hr.number("drift_max_frac", hd.drift_max_frac, minimum=0.0, maximum=0.9, strict_min=True),
         drift_smoothing_frames=hr.integer("drift_smoothing_frames", hd.drift_smoothing_frames, minimum=1,
                                           maximum=10_000),
+        led_line_tolerance_frac=hr.number("led_line_tolerance_frac", hd.led_line_tolerance_frac, minimum=0.0,
+                                          maximum=0.5, strict_min=True),
+        led_rise_max_frac=hr.number("led_rise_max_frac", hd.led_rise_max_frac, minimum=0.0, maximum=0.9,
+                                    strict_min=True),
     )
     hr.check_unknown()
     if health.probe_frames > health.probe_window:

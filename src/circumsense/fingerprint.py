@@ -80,14 +80,17 @@ class LedReference:
         self.foreign = np.zeros(n, dtype=bool)  # failed the identity check: unknown for the session
         self.checking = np.zeros(n, dtype=bool)
         self.drifted = np.zeros(n, dtype=bool)
+        self.rose = np.zeros(n, dtype=bool)
         self.scale: FloatArray = np.ones(n)  #: factor applied to each unit's reading
         # One LED line (``sampling.led_line = "shared"``): one current for every LED, sent in every unit's
         # field; an LED that dies, opens or shorts moves it by about its share, 1/n of the line.
         self.shared_line = config.led_line == "shared"
         self._per_led = float(n) if self.shared_line else 1.0
-        self.line_tolerance_frac = 0.5 / n  #: the line's current off its reference by more: every unit unknown
+        self.line_tolerance_frac = 0.5 / n  #: this frame's line current off its reference by more: all unknown
+        #: ... and its running mean off it by more (one LED weakened or shorted, or the supply moved): all unknown
+        self.line_drift_frac = min(h.led_line_tolerance_frac, self.line_tolerance_frac)
         self.line_changed = False
-        self._line_counts = self._line_reference = math.nan
+        self._line_counts = self._line_reference = self._line_mean = math.nan
         self.done = False  #: the identity check has run (or has nothing to check)
         self._reasons = [""] * n
         self._foreign_reason = [""] * n
@@ -105,6 +108,12 @@ class LedReference:
             self._seen_led = True
             self.checking = np.isfinite(self.fingerprint) if self.check_identity else self.checking
             blind = np.flatnonzero(~np.isfinite(self.fingerprint)).tolist()
+            if self.shared_line:
+                log.warning("one LED line (sampling.led_line = \"shared\"): every unit carries the line's one "
+                            "current, so the LED fingerprint cannot tell the units apart: a swapped or another "
+                            "ring's calibration goes unnoticed (`calibrate check` in a tube is the identity check)%s",
+                            "; and with no fingerprint, an LED dead before the session starts is not seen either"
+                            if blind else "")
             if self.check_identity and blind:
                 log.warning("%s: the calibration holds no LED fingerprint, so %s identity is not checked: another "
                             "ring's or a swapped calibration would go unnoticed (and could read safe). Recalibrate "
@@ -112,8 +121,10 @@ class LedReference:
                             ", ".join(self.names[u] for u in blind), "its" if len(blind) == 1 else "their")
         h = self.h
         led = np.asarray(led_counts, dtype=np.float64)
-        per_led = led / self._per_led
-        healthy = (per_led >= h.led_min_counts) & (per_led <= h.led_max_counts)  # the others are the health check's
+        if self.shared_line:  # the line's one current (the others are the health check's)
+            healthy = (led >= h.led_min_counts) & (led <= self.n_units * h.led_max_counts)
+        else:
+            healthy = (led >= h.led_min_counts) & (led <= h.led_max_counts)
         if not self.done:
             self._sum += np.where(healthy, led, 0.0)
             self._count += healthy
@@ -124,16 +135,29 @@ class LedReference:
             self._mean = np.where(healthy, self._mean + self._alpha * (led - self._mean), self._mean)
             ratio = self._mean / self.reference
             known = np.isfinite(ratio)
-            self.drifted = known & (np.abs(ratio - 1.0) > h.drift_max_frac)
+            # a current that rose past led_rise_max_frac is no drift to follow: a shorted LED draws more and
+            # gives no light (review: ~1.3x, under led_max_counts for a unit drawing <= 57 counts, read safe)
+            self.rose = known & (ratio > 1.0 + h.led_rise_max_frac)
+            self.drifted = known & ((np.abs(ratio - 1.0) > h.drift_max_frac) | self.rose)
             self.scale = np.where(known & ~self.drifted, 1.0 / np.where(known, ratio, 1.0), 1.0)
         if self.shared_line and self.done:
-            # Half an LED's share off the line's reference: one of its LEDs died, opened or shorted. Which one
-            # the current cannot tell, and a unit whose LED is dark reads "nothing in view": all are unknown.
-            # (Judged on this frame's current: the drift's smoothing would let a step pass for a while.)
-            self._line_counts = float(np.median(led))
+            # One line: its current is every LED's, so a change cannot be told from one LED's. No rescale (a
+            # 50 % sag of one LED moves the line 9 %: rescaling every unit by it left that one reading far,
+            # review), and every unit unknown when this frame's current is off the reference by half an LED's
+            # share (an LED died or opened: on its first frame), or the running mean by led_line_tolerance_frac
+            # (an LED shorted, +5 % at four units; one weakened by more than ~16 %; or the supply moved).
+            self.scale = np.ones(self.n_units)
+            self.drifted = np.zeros(self.n_units, dtype=bool)
+            finite = np.isfinite(led)
             reference = float(np.nanmedian(self.reference)) if np.isfinite(self.reference).any() else math.nan
-            self.line_changed = bool(abs(self._line_counts / reference - 1.0) > self.line_tolerance_frac)
-            self._line_reference = reference
+            self._line_counts = float(np.median(led[finite])) if finite.any() else math.nan
+            mean = float(np.nanmedian(self._mean)) if self._mean is not None and np.isfinite(self._mean).any() \
+                else self._line_counts
+            now = abs(self._line_counts / reference - 1.0)
+            smooth = abs(mean / reference - 1.0)
+            # NaN (no current on this frame, no reference) is no proof: unknown
+            self.line_changed = not (now <= self.line_tolerance_frac and smooth <= self.line_drift_frac)
+            self._line_reference, self._line_mean = reference, mean
         bad = self.foreign | self.checking | self.drifted
         if self.line_changed:
             bad = np.ones(self.n_units, dtype=bool)
@@ -148,11 +172,16 @@ class LedReference:
         if self.checking[u]:
             return f"checking the LED fingerprint (the first {self.h.fingerprint_frames} frames)"
         if self.line_changed:
-            return (f"LED or optics: the LED line's current {self._line_counts:.0f} counts against "
-                    f"{self._line_reference:.0f} ({100 * (self._line_counts / self._line_reference - 1):+.0f} %, "
-                    f"more than half of one LED's share, {100 * self.line_tolerance_frac:.1f} %): an LED on the "
-                    "line died, opened or shorted, and the current cannot tell which; every unit is unknown")
+            return (f"LED or optics: the LED line's current {self._line_counts:.0f} counts (running mean "
+                    f"{self._line_mean:.1f}) against {self._line_reference:.1f}, more than "
+                    f"{100 * self.line_tolerance_frac:.1f} % on a frame or {100 * self.line_drift_frac:g} % on the "
+                    "mean: an LED on the line died, opened, shorted or weakened (or the supply moved), and the "
+                    "current cannot tell which; every unit is unknown")
         assert self._mean is not None
+        if self.rose[u]:
+            return (f"LED or optics: LED current {self._mean[u]:.1f} counts against {self.reference[u]:.1f} "
+                    f"({100 * (self._mean[u] / self.reference[u] - 1):+.0f} %, more than health.led_rise_max_frac "
+                    f"= {self.h.led_rise_max_frac:g}): a shorted LED (it draws more and gives no light) or its wiring")
         return (f"drifted: LED current {self._mean[u]:.1f} counts against {self.reference[u]:.1f} "
                 f"({100 * (self._mean[u] / self.reference[u] - 1):+.0f} %, more than "
                 f"health.drift_max_frac = {self.h.drift_max_frac:g}): recalibrate")
@@ -164,7 +193,10 @@ class LedReference:
         self._mean = mean.copy()
         # where the calibration has no fingerprint, or the check is off (the units accepted as they are),
         # the session's own first frames are the reference
-        self.reference = np.where(np.isfinite(self.fingerprint), self.fingerprint, mean) if self.check_identity \
+        # (one LED line: its fingerprint is the line's current, which identifies no unit, so accepting the units
+        # accepts nothing; it stays the reference, or an LED dead before the session would be the reference)
+        use_fingerprint = self.check_identity or self.shared_line
+        self.reference = np.where(np.isfinite(self.fingerprint), self.fingerprint, mean) if use_fingerprint \
             else mean
         if not self.check_identity:
             self.checking[:] = False

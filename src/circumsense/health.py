@@ -311,18 +311,22 @@ class HealthMonitor:
         reference = raw_counts if dark_counts is None else dark_counts  # what the pull-up probe shifts
         # LED switching: an LED that draws no current (or too much) cannot light its unit; a unit that reads
         # bright with its LED off is blinded by ambient light or held by something else.
-        # One LED line: the line's one current, per LED, is what the window bounds (all dead: none; one LED
-        # dead or shorted moves it by about a share, which fingerprint.LedReference sees).
-        per_led = led_counts if led_counts is None or not self.shared_line else led_counts / self.n_units
-        self._led_bad = (per_led < h.led_min_counts) | (per_led > h.led_max_counts) if per_led is not None \
-            else self._none
+        # One LED line: the window bounds the line's one current from below by one LED's minimum (the line
+        # open, every LED dead) and from above by every LED's maximum; a single LED dying, shorting or
+        # weakening moves it by a part of one share, which fingerprint.LedReference judges against its reference.
+        if led_counts is None:
+            self._led_bad = self._none
+        elif self.shared_line:
+            self._led_bad = (led_counts < h.led_min_counts) | (led_counts > self.n_units * h.led_max_counts)
+        else:
+            self._led_bad = (led_counts < h.led_min_counts) | (led_counts > h.led_max_counts)
         # Every LED returns through one sense resistor and each current conversion lights one LED: more
         # than one unit reading high means an LED that should be dark is on during the others' -- one
         # that does not switch off, which lights its own unit's dark conversion too, so that unit's
         # lit - dark reads "nothing in view" whatever is there. Which one cannot be told for sure:
         # every unit on the sense input is unknown. (On one line every LED is meant to be on.)
-        self._led_stays_on = (per_led is not None and not self.shared_line
-                              and int(np.count_nonzero(per_led > h.led_max_counts)) >= 2)
+        self._led_stays_on = (led_counts is not None and not self.shared_line
+                              and int(np.count_nonzero(led_counts > h.led_max_counts)) >= 2)
         if self._led_stays_on:
             self._led_bad = np.ones(self.n_units, dtype=bool)
         self._dark_bad = dark_counts >= h.dark_max_counts if dark_counts is not None else self._none
@@ -520,10 +524,9 @@ class HealthMonitor:
                           f"driver or pin? it hides what its unit sees); every unit on the sense input is "
                           f"unknown{hint}")
             elif self._led_bad[u] and self._last_led is not None and self.shared_line:
-                reason = (f"LED or optics: the LED line's current {self._last_led[u]:.0f} counts, "
-                          f"{self._last_led[u] / self.n_units:.0f} per LED over {self.n_units}, expected "
-                          f"{h.led_min_counts:.0f}-{h.led_max_counts:.0f} per LED (the line open, its LEDs dead, "
-                          "or shorted)")
+                reason = (f"LED or optics: the LED line's current {self._last_led[u]:.0f} counts, expected "
+                          f"{h.led_min_counts:.0f}-{self.n_units * h.led_max_counts:.0f} for {self.n_units} LEDs "
+                          "(the line open, its LEDs dead, or shorted)")
             elif self._led_bad[u] and self._last_led is not None:
                 reason = (f"LED or optics: LED current {self._last_led[u]:.0f} counts, expected "
                           f"{h.led_min_counts:.0f}-{h.led_max_counts:.0f} (a dead, open or shorted LED, or its wire)")

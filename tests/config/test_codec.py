@@ -91,7 +91,8 @@ def configs(draw: st.DrawFn) -> Config:
                             dark_shift_max_counts=draw(st.floats(1, 100)), dark_shift_frames=draw(st.integers(1, 50)),
                             fingerprint_check=draw(st.booleans()), fingerprint_frames=draw(st.integers(1, 100)),
                             fingerprint_tolerance_frac=draw(_pos(0.001, 0.2)), drift_max_frac=draw(_pos(0.01, 0.9)),
-                            drift_smoothing_frames=draw(st.integers(1, 1000))),
+                            drift_smoothing_frames=draw(st.integers(1, 1000)),
+                            led_line_tolerance_frac=draw(_pos(0.001, 0.5)), led_rise_max_frac=draw(_pos(0.01, 0.9))),
         tissue=TissueConfig(reflectance_min_rel=draw(_pos(0.05, 1.0)), reflectance_max_rel=draw(st.floats(1.0, 20.0)),
                             max_tilt_deg=draw(st.floats(0.0, 80.0)), tilt_exponent=draw(st.floats(0.0, 5.0))),
         rate_hz=draw(_pos(1.0, 5000.0)), led_line=draw(st.sampled_from(LED_LINES)))

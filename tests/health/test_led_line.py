@@ -110,3 +110,67 @@ def test_the_stage_records_the_lines_current_as_every_units_fingerprint() -> Non
     led = np.mean([sim.next_frame()[0].led_counts for _ in range(50)], axis=0)
     assert np.all(led == led[0])
     np.testing.assert_allclose(fp, led, rtol=0.01)
+
+
+#: An LED shorted at T_FAULT_S: it draws ~1.3x its current (forward voltage 0) and gives no light.
+SHORTED = (SensorFault("gain_drift", unit=0, t_start_s=T_FAULT_S, change=0.3, over_s=0.01, cause="current"),
+           SensorFault("gain_drift", unit=0, t_start_s=T_FAULT_S, change=-0.99, over_s=0.01, cause="efficiency"))
+#: One LED's current halved (a joint's resistance rising): the line moves by ~9 % only.
+SAGGED = (SensorFault("gain_drift", unit=0, t_start_s=T_FAULT_S, change=-0.5, over_s=0.05, cause="current"),)
+
+
+def _no_false_safe_and_unknown_after(steps: list[tuple[float, MapUpdate, Truth]], unit: int, after_s: float) -> None:
+    warning = SHARED.zones.warning_mm
+    for t, u, truth in steps:
+        assert not ((u.zones == Zone.SAFE) & (np.asarray(truth.gap_mm) <= warning)).any(), (t, u.reasons)
+        if t >= after_s:
+            assert u.zones[unit] == Zone.UNKNOWN, (t, u.reasons[unit])
+
+
+@pytest.mark.parametrize("fault", [SHORTED, SAGGED], ids=["shorted", "halved"])
+def test_a_shorted_or_weakened_led_on_the_line_is_no_false_safe(fault: tuple[SensorFault, ...]) -> None:
+    """Review: the line's current moved by +5 % (shorted) or -9 % (halved), inside half an LED's share,
+    and the drift rescale by the line then left the faulty unit reading far: 326 and 320 false-safe
+    frames. The line's running mean is judged against led_line_tolerance_frac (3 %), and a line is not
+    rescaled."""
+    steps = _session(SHARED, fault)
+    _no_false_safe_and_unknown_after(steps, 0, T_FAULT_S + 0.15)
+    assert "the LED line's current" in steps[-1][1].reasons[0]
+
+
+def test_a_shorted_led_with_one_pin_per_led_is_no_false_safe() -> None:
+    """Per-unit wiring: ~1.3x a current of <= 57 counts stays under led_max_counts (75), and read safe
+    (review, pre-existing). A current risen past led_rise_max_frac (15 %) is unknown."""
+    per_unit = dataclasses.replace(SHARED, led_line="per_unit")
+    built = build_scene(per_unit, PLATE, 2)
+    calibration = SimSource(per_unit, built.world, built.motion, 2, mocap=None).stage_calibration(seed=2)[1]
+    built = build_scene(per_unit, PLATE, 2)
+    sim = SimSource(per_unit, built.world, built.motion, 2, mocap=None, sensor_faults=SHORTED)
+    pipe = Pipeline(per_unit, calibration)
+    steps = []
+    for _ in range(300):
+        frame, truth = sim.next_frame()
+        update = pipe.step(frame)
+        if update is not None:
+            steps.append((frame.t_s, update, truth))
+    _no_false_safe_and_unknown_after(steps, 0, T_FAULT_S + 0.15)
+    assert "shorted LED" in steps[-1][1].reasons[0]
+
+
+def test_a_unit_without_an_led_reading_does_not_blind_the_line_check() -> None:
+    """Review: np.median of the fields with one NaN is NaN, and NaN compares False: a dead LED passed."""
+    built = build_scene(SHARED, PLATE, 1)
+    calibration = SimSource(SHARED, built.world, built.motion, 1, mocap=None).stage_calibration(seed=1)[1]
+    built = build_scene(SHARED, PLATE, 1)
+    sim = SimSource(SHARED, built.world, built.motion, 1, mocap=None,
+                    sensor_faults=[SensorFault("dead_led", unit=0, t_start_s=T_FAULT_S)])
+    pipe = Pipeline(SHARED, calibration)
+    after = []
+    for _ in range(300):
+        frame, _ = sim.next_frame()
+        assert frame.led_counts is not None
+        frame.led_counts[3] = np.nan
+        update = pipe.step(frame)
+        if update is not None and frame.t_s >= T_FAULT_S:
+            after.append(update)
+    assert after and all((u.zones == Zone.UNKNOWN).all() for u in after)
