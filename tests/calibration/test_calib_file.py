@@ -377,3 +377,18 @@ def test_full_scale_detection_and_refusal() -> None:
         fit_calibration(D, v, NAMES, full_scale=1000.0)
     with pytest.raises(CalibrationError, match=r"unit name 1 = '': expected a non-empty name"):
         fit_calibration(D, v[:, :2], ["a", ""])
+
+
+def test_a_file_written_before_dark_levels_were_recorded_still_loads(calib: tuple[Calibration, Path],
+                                                                     tmp_path: Path) -> None:
+    """fingerprint.dark_counts is written since 2026-12-18; a file without the key is a file from before,
+    not a damaged one (a replay of an older recording failed on it: 'missing key')."""
+    c, _ = calib
+    path = tmp_path / "c.json"
+    c.with_dark_fingerprints([9.0, 12.0, 5.0, 14.0]).save(path)
+    doc = json.loads(path.read_text())
+    assert [u["fingerprint"]["dark_counts"] for u in doc["units"]] == [9.0, 12.0, 5.0, 14.0]
+    for u in doc["units"]:
+        del u["fingerprint"]["dark_counts"]
+    path.write_text(json.dumps(doc))
+    assert all(u.fingerprint.dark_counts is None for u in load_calibration(path).units)

@@ -128,3 +128,15 @@ def test_a_format_3_recording_replays_bit_for_bit(tmp_path) -> None:
         assert a.readings_counts.tobytes() == b.readings_counts.tobytes() and a.seq == b.seq
     result = replay_recording(path)
     assert (result.frames, result.compared, result.mismatches) == (30, 30, 0)
+
+
+def test_replaying_a_format_2_recording_says_why_its_updates_differ() -> None:
+    """Today's arithmetic differs from the format-2 recorder's in the last bits; the CLI says so instead of
+    leaving a user with bare mismatches (review: 14 of 20 updates of the fixture, no word why)."""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-m", "circumsense", "replay", str(V2), "--fast"],
+                         capture_output=True, text=True, timeout=120)
+    assert "20 recorded map updates compared" in out.stdout
+    assert "a format-2 recording (before 2026-12-18)" in out.stdout, out.stdout

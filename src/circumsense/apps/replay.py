@@ -41,6 +41,7 @@ class ReplayResult:
     link_reports: int = 0  #: recorded link reports handed to the pipeline
     link_channel: bool = True  #: the recording has /circumsense/link (False: made before it existed)
     recorded_by: str | None = None  #: the circumsense version that recorded it (None: before 0.2.0)
+    format_version: int | None = None  #: the recording's format (docs/recording.md)
     summary: dict[str, Any] = field(default_factory=dict)
 
 
@@ -111,7 +112,8 @@ def replay_recording(path: str | Path, pace: str = "fast", evaluate: bool = Fals
 
         config = config.with_overrides(health=replace(config.health, fingerprint_check=False))
     pipeline = Pipeline(config, source.calibration)
-    result = ReplayResult(link_channel=PREFIX + "link" in reader.topics, recorded_by=reader.recorded_by)
+    result = ReplayResult(link_channel=PREFIX + "link" in reader.topics, recorded_by=reader.recorded_by,
+                          format_version=reader.format_version)
     all_sinks: list[Sink] = [ReplayComparator(source.recorded_matches, result, count_truth=evaluate)]
     evaluator = None
     if evaluate:

@@ -520,7 +520,8 @@ def _fingerprint(doc: _Doc, u: dict[str, Any], path: str) -> Fingerprint:
     return Fingerprint(
         led_current_counts=doc.opt_number(ft, "led_current_counts", f"{path}.led_current_counts"),
         reference_floor_counts=doc.opt_number(ft, "reference_floor_counts", f"{path}.reference_floor_counts"),
-        dark_counts=doc.opt_number(ft, "dark_counts", f"{path}.dark_counts"),
+        # written since 2026-12-18: a file from before has no such key (the check then starts from the session)
+        dark_counts=doc.opt_number(ft, "dark_counts", f"{path}.dark_counts") if "dark_counts" in ft else None,
         peak_reading=doc.opt_number(ft, "peak_reading", f"{path}.peak_reading"),
         peak_gap_mm=doc.opt_number(ft, "peak_gap_mm", f"{path}.peak_gap_mm"), known_state=known)
 

@@ -50,6 +50,11 @@ def _replay(args: argparse.Namespace) -> int:
         print(f"circumsense: recorded by circumsense {result.recorded_by or 'before 0.2.0'}, replayed by "
               f"{__version__}: the zone rule has changed since (docs/design.md, \"Changes to the zones\"), so "
               "map updates differ from those recorded; the frames themselves are read as recorded", flush=True)
+    if result.mismatches and result.format_version is not None and result.format_version < 3:
+        print(f"circumsense: a format-{result.format_version} recording (before 2026-12-18): the pipeline's "
+              "arithmetic has changed since in its last bits (filtered readings by <= 1e-13 counts, gaps and "
+              "sensor and obstacle positions by <= 1e-15 mm; docs/recording.md), so updates recorded then differ "
+              "by that much from today's", flush=True)
     if not result.link_channel and result.mismatches:
         print("circumsense: this recording has no /circumsense/link channel (made before it existed): the CRC "
               "errors and disconnections the live session saw are not replayed, so map updates after them "
