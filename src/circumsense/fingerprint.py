@@ -43,10 +43,17 @@ import math
 import numpy as np
 
 from circumsense.calibration import Calibration
-from circumsense.config import Config
+from circumsense.config import Config, HealthConfig
 from circumsense.messages import BoolArray, FloatArray
 
 log = logging.getLogger("circumsense.health")
+
+
+def led_window(h: HealthConfig, n_units: int, shared_line: bool) -> tuple[float, float]:
+    """The LED current a healthy unit's field may read, counts: ``health.led_min_counts`` ..
+    ``health.led_max_counts`` for one LED; for one line (``shared_line``), from one LED's minimum (the
+    line open, every LED dead) to every LED's maximum."""
+    return h.led_min_counts, (n_units if shared_line else 1) * h.led_max_counts
 
 
 class LedReference:
@@ -83,9 +90,8 @@ class LedReference:
         self.rose = np.zeros(n, dtype=bool)
         self.scale: FloatArray = np.ones(n)  #: factor applied to each unit's reading
         # One LED line (``sampling.led_line = "shared"``): one current for every LED, sent in every unit's
-        # field; an LED that dies, opens or shorts moves it by about its share, 1/n of the line.
+        # field; an LED that dies or opens takes about its share, 1/n, off it; one that shorts or weakens, less.
         self.shared_line = config.led_line == "shared"
-        self._per_led = float(n) if self.shared_line else 1.0
         self.line_tolerance_frac = 0.5 / n  #: this frame's line current off its reference by more: all unknown
         #: ... and its running mean off it by more (one LED weakened or shorted, or the supply moved): all unknown
         self.line_drift_frac = min(h.led_line_tolerance_frac, self.line_tolerance_frac)
@@ -121,10 +127,8 @@ class LedReference:
                             ", ".join(self.names[u] for u in blind), "its" if len(blind) == 1 else "their")
         h = self.h
         led = np.asarray(led_counts, dtype=np.float64)
-        if self.shared_line:  # the line's one current (the others are the health check's)
-            healthy = (led >= h.led_min_counts) & (led <= self.n_units * h.led_max_counts)
-        else:
-            healthy = (led >= h.led_min_counts) & (led <= h.led_max_counts)
+        lo, hi = led_window(h, self.n_units, self.shared_line)
+        healthy = (led >= lo) & (led <= hi)  # the others are the health check's
         if not self.done:
             self._sum += np.where(healthy, led, 0.0)
             self._count += healthy
@@ -149,15 +153,14 @@ class LedReference:
             self.scale = np.ones(self.n_units)
             self.drifted = np.zeros(self.n_units, dtype=bool)
             finite = np.isfinite(led)
-            reference = float(np.nanmedian(self.reference)) if np.isfinite(self.reference).any() else math.nan
             self._line_counts = float(np.median(led[finite])) if finite.any() else math.nan
             mean = float(np.nanmedian(self._mean)) if self._mean is not None and np.isfinite(self._mean).any() \
                 else self._line_counts
-            now = abs(self._line_counts / reference - 1.0)
-            smooth = abs(mean / reference - 1.0)
+            now = abs(self._line_counts / self._line_reference - 1.0)
+            smooth = abs(mean / self._line_reference - 1.0)
             # NaN (no current on this frame, no reference) is no proof: unknown
             self.line_changed = not (now <= self.line_tolerance_frac and smooth <= self.line_drift_frac)
-            self._line_reference, self._line_mean = reference, mean
+            self._line_mean = mean
         bad = self.foreign | self.checking | self.drifted
         if self.line_changed:
             bad = np.ones(self.n_units, dtype=bool)
@@ -198,6 +201,9 @@ class LedReference:
         use_fingerprint = self.check_identity or self.shared_line
         self.reference = np.where(np.isfinite(self.fingerprint), self.fingerprint, mean) if use_fingerprint \
             else mean
+        if self.shared_line:  # every unit's field is the line's: its reference is one number
+            known = np.isfinite(self.reference)
+            self._line_reference = float(np.median(self.reference[known])) if known.any() else math.nan
         if not self.check_identity:
             self.checking[:] = False
             return

@@ -77,6 +77,7 @@ import numpy as np
 from circumsense import health_kernel
 from circumsense.calibration.curves import Curves
 from circumsense.config import Config
+from circumsense.fingerprint import led_window
 from circumsense.messages import BoolArray, FloatArray, LinkStatus
 from circumsense.ranging import curve_sign, reading_at_or_nearer
 
@@ -163,6 +164,7 @@ class HealthMonitor:
         self._led_bad = self._dark_bad = self._none
         self._led_stays_on = False
         self.shared_line = config.led_line == "shared"  #: every LED on one line, one current for the line
+        self._led_lo, self._led_hi = led_window(h, n, self.shared_line)
         # Each unit's dark level (LED off) on the calibration stage, or over the session's first frames where
         # the calibration has none: its reference.
         self._dark_ref_sum = np.zeros(n)
@@ -316,10 +318,8 @@ class HealthMonitor:
         # weakening moves it by a part of one share, which fingerprint.LedReference judges against its reference.
         if led_counts is None:
             self._led_bad = self._none
-        elif self.shared_line:
-            self._led_bad = (led_counts < h.led_min_counts) | (led_counts > self.n_units * h.led_max_counts)
         else:
-            self._led_bad = (led_counts < h.led_min_counts) | (led_counts > h.led_max_counts)
+            self._led_bad = (led_counts < self._led_lo) | (led_counts > self._led_hi)
         # Every LED returns through one sense resistor and each current conversion lights one LED: more
         # than one unit reading high means an LED that should be dark is on during the others' -- one
         # that does not switch off, which lights its own unit's dark conversion too, so that unit's
@@ -525,7 +525,7 @@ class HealthMonitor:
                           f"unknown{hint}")
             elif self._led_bad[u] and self._last_led is not None and self.shared_line:
                 reason = (f"LED or optics: the LED line's current {self._last_led[u]:.0f} counts, expected "
-                          f"{h.led_min_counts:.0f}-{self.n_units * h.led_max_counts:.0f} for {self.n_units} LEDs "
+                          f"{self._led_lo:.0f}-{self._led_hi:.0f} for {self.n_units} LEDs "
                           "(the line open, its LEDs dead, or shorted)")
             elif self._led_bad[u] and self._last_led is not None:
                 reason = (f"LED or optics: LED current {self._last_led[u]:.0f} counts, expected "
