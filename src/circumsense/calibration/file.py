@@ -150,12 +150,7 @@ class Calibration:
         ``calibrate record`` measures it (the mean LED-off conversion of protocol v3 frames); the run-time
         dark-level check starts from it (:class:`circumsense.health.HealthMonitor`).
         """
-        if len(dark_counts) != len(self.units):
-            raise CalibrationError(f"{len(dark_counts)} dark levels for {len(self.units)} units")
-        units = tuple(replace(u, fingerprint=replace(u.fingerprint, dark_counts=None if c is None
-                                                     or not math.isfinite(c) else round(float(c), 3)))
-                      for u, c in zip(self.units, dark_counts, strict=True))
-        return replace(self, units=units)
+        return self._with_fingerprint_field("dark_counts", dark_counts, "dark levels")
 
     def with_led_fingerprints(self, led_current_counts: Sequence[float | None]) -> Calibration:
         """This calibration with each unit's LED current, counts, as its fingerprint (None: unmeasured).
@@ -163,11 +158,17 @@ class Calibration:
         ``calibrate record`` measures the currents on the stage (protocol v3 frames); the run-time
         identity check and drift tracking compare with them (:mod:`circumsense.fingerprint`).
         """
-        if len(led_current_counts) != len(self.units):
-            raise CalibrationError(f"{len(led_current_counts)} LED currents for {len(self.units)} units")
-        units = tuple(replace(u, fingerprint=replace(u.fingerprint, led_current_counts=None if c is None
-                                                     or not math.isfinite(c) else round(float(c), 3)))
-                      for u, c in zip(self.units, led_current_counts, strict=True))
+        return self._with_fingerprint_field("led_current_counts", led_current_counts, "LED currents")
+
+    def _with_fingerprint_field(self, field: str, values: Sequence[float | None], what: str) -> Calibration:
+        """This calibration with one measured fingerprint field set per unit, counts rounded to 0.001
+        (None or non-finite: unmeasured)."""
+        if len(values) != len(self.units):
+            raise CalibrationError(f"{len(values)} {what} for {len(self.units)} units")
+        rounded: list[dict[str, Any]] = [{field: None if c is None or not math.isfinite(c) else round(float(c), 3)}
+                                         for c in values]
+        units = tuple(replace(u, fingerprint=replace(u.fingerprint, **r))
+                      for u, r in zip(self.units, rounded, strict=True))
         return replace(self, units=units)
 
     def curves(self) -> Curves:
