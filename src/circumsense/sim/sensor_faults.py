@@ -271,17 +271,16 @@ class SensorFaultInjector:
 
     def stuck_units(self, t_s: float) -> np.ndarray:
         """Units whose phototransistor is stuck (``stuck_mid``) at ``t_s``, shape (n_units,) bool."""
-        out = np.zeros(self.n_units, dtype=bool)
-        for f in self.faults:
-            if f.kind == "stuck_mid" and f.active(t_s):
-                out[f.unit] = True
-        return out
+        return self._active_units("stuck_mid", t_s)
 
     def stuck_on_units(self, t_s: float) -> np.ndarray:
         """Units whose LED cannot be switched off (``led_stuck_on``) at ``t_s``, shape (n_units,) bool."""
+        return self._active_units("led_stuck_on", t_s)
+
+    def _active_units(self, kind: str, t_s: float) -> np.ndarray:
         out = np.zeros(self.n_units, dtype=bool)
         for f in self.faults:
-            if f.kind == "led_stuck_on" and f.active(t_s):
+            if f.kind == kind and f.active(t_s):
                 out[f.unit] = True
         return out
 
