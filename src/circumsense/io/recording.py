@@ -1028,9 +1028,7 @@ class ReplaySource(SourceDefaults):
         RuntimeError
             The source was made without ``updates=True``.
         """
-        if not self._updates:
-            raise RuntimeError("ReplaySource.recorded_update() needs ReplaySource(..., updates=True)")
-        payload = self._stream.take("map_updates")
+        payload = self._take_update("recorded_update")
         return None if payload is None else update_from_payload(payload, self._update_where())
 
     def recorded_matches(self, update: MapUpdate) -> bool | None:
@@ -1043,10 +1041,14 @@ class ReplaySource(SourceDefaults):
         RuntimeError
             The source was made without ``updates=True``.
         """
-        if not self._updates:
-            raise RuntimeError("ReplaySource.recorded_matches() needs ReplaySource(..., updates=True)")
-        payload = self._stream.take("map_updates")
+        payload = self._take_update("recorded_matches")
         return None if payload is None else update_matches(update, payload, self._update_where())
+
+    def _take_update(self, caller: str) -> Any | None:
+        """The recorded map update's payload taken from the stream (None: none, or taken already)."""
+        if not self._updates:
+            raise RuntimeError(f"ReplaySource.{caller}() needs ReplaySource(..., updates=True)")
+        return self._stream.take("map_updates")
 
     def _update_where(self) -> str:
         return f"{self.reader.path}: {PREFIX}map_updates message with raw frame {self._n - 1}"
