@@ -40,7 +40,7 @@ from circumsense import session
 from circumsense.apps.experiments import faults
 from circumsense.apps.experiments.base import ExperimentContext, SectionResult, md_table
 from circumsense.calibration import Calibration
-from circumsense.config import Config
+from circumsense.config import Config, ZoneConfig
 from circumsense.kinematics import Robot
 from circumsense.messages import Zone
 from circumsense.pipeline import Pipeline
@@ -166,7 +166,7 @@ def run_cell(config: Config, cell: Cell, unit: int = 0) -> dict[str, Any]:
     sim = _sim(config, World((plate,)), cell.seed)
     counter = _Counter(unit, config.zones.intrusion_mm, config.zones.warning_mm)
     session.run(SimFrameSource(sim, frames=round(cell.duration_s * config.rate_hz)),
-                Pipeline(config, _calibration(config, cell.seed)), [counter])
+                Pipeline(config, _calibration(replace(config, zones=ZoneConfig()), cell.seed)), [counter])
     return {"gap_mm": cell.gap_mm, "albedo": cell.albedo, "tilt_deg": cell.tilt_deg, "motion": cell.motion,
             "speed_mm_s": cell.speed_mm_s, "seed": cell.seed, "unit": unit, "frames": counter.frames,
             "false_safe_frames": counter.false_safe, "under_severity_frames": counter.under_severity,
