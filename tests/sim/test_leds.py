@@ -137,16 +137,22 @@ def test_lit_minus_dark_cancels_a_steady_ambient() -> None:
 
 def test_flicker_leaves_the_residue_of_the_dark_to_lit_delay() -> None:
     """120 Hz flicker of 0.5 V, sampled at 100 Hz: the v2 reading swings 92.6 counts peak to peak; lit - dark
-    keeps only the change over the 364 µs between the dark and lit samples, F/2 (cos ωt - cos ω(t - Δ)),
-    ~14 counts at most: the expected residue, sample by sample, within the two conversions' rounding."""
+    keeps only the change over the 364 µs between the dark and lit samples, F/2 (cos ωt_u - cos ω(t_u - Δ)),
+    ~14 counts at most: the expected residue, sample by sample, within the two conversions' rounding. Each
+    unit is converted in its own slot of the frame, 578 µs after the last (t_u), and its dark sample sees
+    the flicker at its own phase: the host can see the light move between frames in the dark samples."""
     p = replace(QUIET, flicker_v=0.5, flicker_hz=120.0)
     f = _frames(_sim(p, world=World(), leds=True), 50)  # nothing in view: lit - dark is the residue alone
-    t = np.arange(50) / CFG.rate_hz
+    offsets = p.lit_offset_s(4)
+    assert offsets[1] == pytest.approx(578e-6) and offsets[3] == pytest.approx(3 * 578e-6)
+    t = np.arange(50)[:, None] / CFG.rate_hz + offsets[None, :]
     w, d = 2 * np.pi * 120.0, p.dark_to_lit_s(4)[0]
     assert d == pytest.approx(364e-6)
     residue = 0.25 * (np.cos(w * t) - np.cos(w * (t - d))) * p.counts_per_v
-    assert np.all(np.abs(f["readings_counts"] - residue[:, None]) <= 1.5)
+    assert np.all(np.abs(f["readings_counts"] - residue) <= 1.5)
     assert np.abs(residue).max() == pytest.approx(14.0, abs=0.5)
+    dark = 0.25 * (1.0 + np.cos(w * (t - d))) * p.counts_per_v  # the flicker's part of each dark sample
+    assert np.all(np.abs(f["dark_counts"] - f["dark_counts"].min(axis=0) - (dark - dark.min(axis=0))) <= 2.5)
     v2 = np.array([r.readings_counts for r, _ in _sim(p, world=World()).frames(0.5)])
     assert np.ptp(v2[:, 0]) == pytest.approx(92.6, abs=1.5)
 

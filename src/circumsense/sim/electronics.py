@@ -28,8 +28,8 @@ LED switching (wire protocol v3, :meth:`Electronics.sample_leds`): the firmware 
 unit's LED on its own and converts every channel dark (LED off), with the probe (LED off),
 lit (LED on) and the LED's current through the shared sense resistor::
 
-    dark:  V_dark = dark_v[u] + ambient(t - Δ)                                  (no LED light)
-    lit:   V_lit  = V_sat tanh((peak_v[u] g(t) drive[u] eff[u] r + dark_v[u] + ambient(t)) / V_sat)
+    dark:  V_dark = dark_v[u] + ambient(t_u - Δ)                                (no LED light)
+    lit:   V_lit  = V_sat tanh((peak_v[u] g(t) drive[u] eff[u] r + dark_v[u] + ambient(t_u)) / V_sat)
     LED:   V_led  = R_sense I[u],   I[u] = drive[u] (V_pin - Vf[u]) / (R_series + R_sense + R_pin)
 
 (one shared LED line: every LED lit at once through the common pin and sense resistor, the
@@ -37,7 +37,11 @@ node solved in :meth:`LedState.current_a`, the sense reading their sum, each LED
 following its current relative to a healthy ring's.)
 
 so lit - dark holds the unit's own light only and cancels the ambient (but for the flicker
-that changes in Δ, the time between the dark and the lit samples: ~0.36 ms). ``drive`` and
+that changes in Δ, the time between the dark and the lit samples: ~0.36 ms). ``t_u`` is unit
+``u``'s own instant in the frame (:meth:`ElectronicsParams.lit_offset_s`: the firmware converts
+the units one after the other, 578 µs apart with one LED per unit), so the units' dark samples
+see a flickering ambient at different phases, as the host does on a real ring; the probe, the
+conversion after the dark one, sees it 107 µs later. ``drive`` and
 ``eff`` (:class:`LedState`, 1 for a healthy unit) are the handles for faults: drive 0 is a dead
 (open) LED, no light and no current; eff < 1 a fouled window or an aged emitter, less light at
 the same current. Vf spreads part to part (``led_vf_spread_v``), and the current with it. The
@@ -233,6 +237,21 @@ class ElectronicsParams:
         i = np.arange(n_units, dtype=np.float64)
         k = 2.0 * n_units - i if shared else np.full(n_units, 2.0)
         return k * self.adc_conversion_s + self.led_settle_s
+
+    def lit_offset_s(self, n_units: int, shared: bool = False) -> FloatArray:
+        """Each unit's lit sample after the frame's instant (unit 0's lit sample), s, shape (n_units,).
+
+        The firmware converts the units one after the other. One LED per unit: a unit's dark, probe,
+        the settling wait, lit and LED current (``4 conversions + settle``, 578 µs by default) before
+        the next unit's; one shared LED line: the lit conversions follow each other (``i``
+        conversions). The dark sample of unit ``i`` is :meth:`dark_to_lit_s` before its lit one.
+        Only the ambient flicker sees these instants (a change within a frame is what lit - dark
+        cannot cancel, and what the host can see in the units' dark samples).
+        """
+        i = np.arange(n_units, dtype=np.float64)
+        if shared:
+            return i * self.adc_conversion_s
+        return i * (4.0 * self.adc_conversion_s + self.led_settle_s)
 
     @property
     def led_loop_ohm(self) -> float:
@@ -597,8 +616,9 @@ class Electronics:
             Each unit's optical response to its own LED (the caller leaves out crosstalk when the
             LEDs are lit one at a time: no neighbour's LED is on during a unit's lit conversion).
         t_s : float, optional
-            The lit sample's instant, s (flicker, LED warm-up); the dark one is
-            :meth:`ElectronicsParams.dark_to_lit_s` earlier. None: steady ambient, cold LED.
+            The frame's instant, s (flicker, LED warm-up): unit ``i``'s lit sample is
+            :meth:`ElectronicsParams.lit_offset_s` after it, its dark one
+            :meth:`ElectronicsParams.dark_to_lit_s` before that. None: steady ambient, cold LED.
         shared : bool
             One LED line for the ring: the LED conversion is the sum of every unit's current,
             sent for each unit, and the darks are taken further ahead of the lits.
@@ -612,16 +632,22 @@ class Electronics:
             raise ConfigError("Electronics: built without led_rng, so it has no LED switching")
         p, g, leds = self.params, self.gains, self.leds
         v_lit = linear_volts_from_response(self._lit(relative, shared), g, p, t_s)
-        if t_s is None:
-            ambient_dark: float | FloatArray = p.ambient_v
-        else:
-            ambient_dark = p.ambient_at(t_s - p.dark_to_lit_s(g.n_units, shared))
+        ambient_dark: float | FloatArray = p.ambient_v
+        ambient_probe: float | FloatArray = p.ambient_v
+        if t_s is not None and p.flicker_v != 0.0:
+            # each unit's samples at their own instants in the frame: the flicker moves between them
+            t_lit = t_s + p.lit_offset_s(g.n_units, shared)
+            v_lit = v_lit + (p.ambient_at(t_lit) - p.ambient_at(t_s))
+            t_dark = t_lit - p.dark_to_lit_s(g.n_units, shared)
+            ambient_dark = p.ambient_at(t_dark)
+            ambient_probe = p.ambient_at(t_dark + p.adc_conversion_s)  # the probe: the next conversion
         v_dark = g.dark_v + ambient_dark
+        v_probe = g.dark_v + ambient_probe
         noise, drift = self.noise.next_one_parts()
         v_sat = p.saturation_v
         lit = counts_from_volts(v_sat * np.tanh(v_lit / v_sat), noise, p)
         dark = counts_from_volts(v_sat * np.tanh(v_dark / v_sat), drift + fast_noise(p, drift.shape, self.led_rng), p)
-        probe = counts_from_volts(probe_volts(v_dark, pullup, p), drift + fast_noise(p, drift.shape, rng), p)
+        probe = counts_from_volts(probe_volts(v_probe, pullup, p), drift + fast_noise(p, drift.shape, rng), p)
         current_a = leds.current_a(p, shared)
         sense_v = np.full(g.n_units, current_a.sum()) if shared else current_a
         if stuck_on is not None and stuck_on.any() and not shared:
