@@ -149,6 +149,11 @@ class HealthConfig:
     dark_max_counts: float = 300.0  #: a reading with the LED off at or above this: ambient light or an input stuck
     dark_shift_max_counts: float = 8.0  #: the LED-off level moved off its reference by more (ring-relative): stuck ...
     dark_shift_frames: int = 2  #: ... for this many frames in a row (a spike is one frame)
+    #: the light's change in the 107 µs from a unit's dark to its probe conversion (both LED off: the probe's
+    #: shift off its own reference) beyond this on the ring's second-most-moved unit, dark_shift_frames
+    #: frames in a row: a flicker lit - dark cannot cancel, every unit of the ring unknown ...
+    flicker_max_counts: float = 6.0
+    flicker_hold_s: float = 0.3  #: ... until it has been below for this long
     fingerprint_check: bool = True  #: at start, each unit's LED current against its calibration's fingerprint
     fingerprint_frames: int = 16  #: frames averaged for that check (the units are unknown until it is done)
     fingerprint_tolerance_frac: float = 0.01  #: a unit's ring-relative LED current off by more: not the unit
@@ -489,6 +494,8 @@ def _health_from(file: str, doc: dict[str, Any]) -> HealthConfig:
         dark_shift_max_counts=hr.number("dark_shift_max_counts", hd.dark_shift_max_counts, minimum=1.0,
                                         maximum=1023.0),
         dark_shift_frames=hr.integer("dark_shift_frames", hd.dark_shift_frames, minimum=1, maximum=1000),
+        flicker_max_counts=hr.number("flicker_max_counts", hd.flicker_max_counts, minimum=1.0, maximum=1023.0),
+        flicker_hold_s=hr.number("flicker_hold_s", hd.flicker_hold_s, minimum=0.0, maximum=60.0),
         fingerprint_check=hr.boolean("fingerprint_check", hd.fingerprint_check),
         fingerprint_frames=hr.integer("fingerprint_frames", hd.fingerprint_frames, minimum=1, maximum=1000),
         fingerprint_tolerance_frac=hr.number("fingerprint_tolerance_frac", hd.fingerprint_tolerance_frac,

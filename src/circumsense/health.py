@@ -191,6 +191,16 @@ class HealthMonitor:
         self._ring_width = max(sizes)
         self._ring_start = np.arange(len(sizes)) * self._ring_width
         self._dark_buf = np.full(n + 1, np.nan)
+        # The flicker check: each unit's probe divider (the pull-up's share of the way to full scale, LED off)
+        # over its first frames, and each ring's run of flickering frames and the time it stays unknown till.
+        self._divider_buf = np.full((h.fingerprint_frames, n), np.nan)
+        self._divider_frames = np.zeros(n, dtype=np.int64)
+        self._divider: FloatArray = np.full(n, np.nan)
+        self._divider_pending = True
+        self._flicker = np.zeros(len(sizes))  # each ring's last flicker measure, counts (for the reason)
+        self._flicker_run = np.zeros(len(sizes), dtype=np.int64)
+        self._flicker_until = np.full(len(sizes), -np.inf)
+        self._flicker_bad = self._none
         self._last_led: FloatArray | None = None
         self._last_dark: FloatArray | None = None
         self._last_change = np.full(n, _NEVER, dtype=np.int64)  # frame of each unit's last change
@@ -333,6 +343,9 @@ class HealthMonitor:
         if dark_counts is not None:
             self._dark_level(dark_counts)
             self._dark_bad = self._dark_bad | self._dark_moved
+            if probe_counts is not None:
+                self._flickers(t_s, dark_counts, probe_counts)
+                self._dark_bad = self._dark_bad | self._flicker_bad
         self._last_led, self._last_dark = led_counts, dark_counts
         kernel = health_kernel.KERNEL
         if kernel is not None:  # the same checks compiled, unit by unit (circumsense.health_kernel)
@@ -370,13 +383,9 @@ class HealthMonitor:
         # a lamp on every unit, one stuck at 60 counts, then the lamp off: 349 false-safe frames of 440).
         # A calibrated reference is taken on the stage, not in the session's first light.
         d = dark - self._dark_ref  # NaN where the unit has no reference yet: no verdict, not in the median
-        # each ring's median change, NaN (missing, or a shorter ring's padding) left out: one sort of a
-        # (rings, largest ring) table, the NaNs sorted last
-        self._dark_buf[:-1] = d
-        table = np.sort(self._dark_buf[self._ring_table], axis=1).ravel()
-        count = self._ring_width - np.isnan(table).reshape(-1, self._ring_width).sum(axis=1)
+        table, count = self._ring_sorted(d)
         lo = self._ring_start + np.maximum(count - 1, 0) // 2
-        common = np.where(count > 0, 0.5 * (table[lo] + table[lo + (count + 1) % 2]), 0.0)
+        common = np.where(count > 0, 0.5 * (table[lo] + table[lo + (count + 1) % 2]), 0.0)  # each ring's median
         self._dark_shift = d - common[self._ring_of_unit]  # signed, for the reason
         shift = np.abs(self._dark_shift)
         # Entry beyond the limit for dark_shift_frames frames; exit only back within half of it for as
@@ -391,6 +400,50 @@ class HealthMonitor:
         self._dark_ok_run = np.where(back, self._dark_ok_run + 1, np.where(verdict, 0, self._dark_ok_run))
         self._dark_moved = (self._dark_moved & (self._dark_ok_run < h.dark_shift_frames)) | \
             (self._dark_run >= h.dark_shift_frames)
+
+    def _ring_sorted(self, values: FloatArray) -> tuple[FloatArray, np.ndarray]:
+        """Each ring's ``values`` sorted, NaN (missing, or a shorter ring's padding) last: one sort of a (rings,
+        largest ring) table, flattened; and the count of numbers in each ring."""
+        self._dark_buf[:-1] = values
+        table = np.sort(self._dark_buf[self._ring_table], axis=1).ravel()
+        return table, self._ring_width - np.isnan(table).reshape(-1, self._ring_width).sum(axis=1)
+
+    def _flickers(self, t_s: float, dark: FloatArray, probe: FloatArray) -> None:
+        """The flicker check (docs/safety.md, "Flickering light"). lit - dark cancels only a light that holds
+        still between a unit's dark and lit conversions (~0.36 ms apart); one that flickers faster than the
+        frames (a PWM-dimmed lamp, in step with the frame rate or not) leaves its change in the reading. The
+        probe is the conversion after the dark one, 107 µs later, with the LED still off: its shift from the
+        dark one is the pull-up's, ``divider x (full scale - dark)``, plus the light's change in those 107 µs.
+        Each unit's divider is its median over its first ``fingerprint_frames`` frames. A ring whose
+        second-most-moved unit (of two units the lesser; a spike on one unit cannot do it) is off its expected
+        shift by more than ``h.flicker_max_counts`` for ``h.dark_shift_frames`` frames in a row is unknown,
+        every unit of it (the light is the ring's; each unit's phase differs), until it has been back within
+        for ``h.flicker_hold_s``. A flicker at a multiple of 1 / 107 µs (9.35 kHz) moves no probe: that one
+        the dark-level check sees (each unit is converted in its own slot of the frame, at its own phase)."""
+        h = self.h
+        full = h.rail_high_counts
+        if self._divider_pending:
+            take = np.isfinite(dark) & np.isfinite(probe) & (dark < h.dark_max_counts) & (self._divider_frames <
+                                                                                        h.fingerprint_frames)
+            rows = np.minimum(self._divider_frames, h.fingerprint_frames - 1)
+            units = np.flatnonzero(take)
+            self._divider_buf[rows[units], units] = (probe[units] - dark[units]) / (full - dark[units])
+            self._divider_frames += take
+            done = np.isnan(self._divider) & (self._divider_frames >= h.fingerprint_frames)
+            if done.any():
+                self._divider = np.where(done, np.median(self._divider_buf, axis=0), self._divider)
+                self._divider_pending = bool(np.isnan(self._divider).any())
+        moved = np.abs(probe - dark - self._divider * (full - dark))  # NaN: no reference yet, or missing
+        table, count = self._ring_sorted(moved)
+        second = self._ring_start + np.maximum(count - 2, 0)  # the second largest (a lone unit: itself)
+        measure = np.where(count > 0, table[second], np.nan)
+        over = measure > h.flicker_max_counts  # NaN compares False
+        self._flicker_run = np.where(over, self._flicker_run + 1, np.where(np.isnan(measure), self._flicker_run, 0))
+        entered = self._flicker_run >= h.dark_shift_frames
+        self._flicker = np.where(entered, measure, self._flicker)
+        self._flicker_until = np.where(entered, t_s + h.flicker_hold_s, self._flicker_until)
+        held = t_s < self._flicker_until
+        self._flicker_bad = held[self._ring_of_unit] if held.any() else self._none
 
     def _checks_compiled(self, kernel: Any, t_s: float, frame: int, raw_counts: FloatArray, fast_counts: FloatArray,
                          valid: BoolArray, conversion: FloatArray, reference: FloatArray,
@@ -544,6 +597,11 @@ class HealthMonitor:
             elif self._last_dark is not None and self._last_dark[u] >= h.dark_max_counts:
                 reason = (f"bright with the LED off: {self._last_dark[u]:.0f} counts, expected < "
                           f"{h.dark_max_counts:.0f} (ambient light, a stuck detector, or an input held high)")
+            elif self._flicker_bad[u]:
+                reason = (f"ambient light flickering: a unit's LED-off conversions 107 us apart differ by "
+                          f"{self._flicker[self._ring_of_unit[u]]:.0f} counts more than its pull-up probe's "
+                          f"shift (limit {h.flicker_max_counts:g}): a light changing faster than lit - dark "
+                          "cancels (a PWM-dimmed or flickering lamp); every unit of the ring")
             elif self._dark_moved[u] and self._last_dark is not None:
                 reason = (f"dark level moved: {self._last_dark[u]:.0f} counts with the LED off against "
                           f"its reference {self._dark_ref[u]:.0f} ({self._dark_shift[u]:+.0f} with the "

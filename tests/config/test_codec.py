@@ -89,6 +89,7 @@ def configs(draw: st.DrawFn) -> Config:
                             probe_open_frac=draw(_pos(0.01, 1.0)), led_min_counts=led_min,
                             led_max_counts=led_min + draw(_pos(1, 500)), dark_max_counts=draw(st.floats(1, 1023)),
                             dark_shift_max_counts=draw(st.floats(1, 100)), dark_shift_frames=draw(st.integers(1, 50)),
+                            flicker_max_counts=draw(st.floats(1, 500)), flicker_hold_s=draw(st.floats(0, 60)),
                             fingerprint_check=draw(st.booleans()), fingerprint_frames=draw(st.integers(1, 100)),
                             fingerprint_tolerance_frac=draw(_pos(0.001, 0.2)), drift_max_frac=draw(_pos(0.01, 0.9)),
                             drift_smoothing_frames=draw(st.integers(1, 1000)),

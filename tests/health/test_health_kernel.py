@@ -24,6 +24,7 @@ def _frames(n_units: int, n_frames: int, seed: int, probe: bool, leds: bool):  #
     frames, a sequence going back; LED currents and dark conversions (v3 frames) when ``leds``."""
     rng = np.random.default_rng(seed)
     level = rng.uniform(80.0, 400.0, n_units)
+    dark_level = rng.uniform(5.0, 30.0, n_units)
     seq = 0
     for i in range(n_frames):
         raw = np.round(level + rng.normal(0.0, 1.2, n_units))
@@ -43,12 +44,14 @@ def _frames(n_units: int, n_frames: int, seed: int, probe: bool, leds: bool):  #
             shift[14] = 600.0  # an open input
         if 700 <= i < 760:
             shift[15] = rng.uniform(-3, 3)  # a probe that goes unanswered
-        p = raw + shift if probe else None
-        if p is not None and 800 <= i < 805:
-            p[5] = raw[5] = raw[5] if i == 800 else p[5]  # reading = probe = last reading (a frozen conversion)
-        dark = np.round(rng.uniform(5.0, 30.0, n_units)) if leds else None
+        dark = np.round(dark_level + rng.normal(0.0, 1.0, n_units)) if leds else None
         if dark is not None and 300 <= i < 360:
             dark[11] = 900.0
+        p = (raw if dark is None else dark) + shift if probe else None  # with LED switching it follows dark
+        if p is not None and 800 <= i < 805:
+            p[5] = raw[5] = raw[5] if i == 800 else p[5]  # reading = probe = last reading (a frozen conversion)
+        if p is not None and dark is not None and 900 <= i < 930:  # a flickering lamp: the light moves by the probe
+            p = p + np.round(20.0 * np.cos(2.0 * np.pi * (0.37 * i + 0.11 * np.arange(n_units))))
         led = rng.uniform(55.0, 62.0, n_units) if leds else None
         if led is not None and 200 <= i < 260:
             led[10] = 0.0
@@ -87,7 +90,8 @@ def test_compiled_checks_are_the_numpy_checks(monkeypatch: pytest.MonkeyPatch, c
             assert a.dtype == b.dtype and a.tobytes() == b.tobytes(), f"frame {i}: {name}"
         kinds.update(r.split(":")[0].split(" (")[0] for r in compiled.reasons() if r)
     want = {"no signal", "saturated", "stuck", "link", "implausible jump"} if not leds else \
-        {"no signal", "stuck", "link", "LED or optics", "bright with the LED off"}
+        {"no signal", "stuck", "link", "LED or optics", "bright with the LED off",
+         "ambient light flickering"}
     if probe:
         want.add("disconnected")
     assert want <= kinds, kinds

@@ -1,0 +1,78 @@
+"""A flickering lamp against the ring: false-safe and unknown frames, with the flicker check and without.
+
+    python benchmarks/flicker_grid.py [--seeds 1,2,3,4] [--frames 500] [--gap-mm 1.9] [--albedo 0.2]
+
+A plate of the given albedo approaches unit 0 from 5 mm at 4 mm/s and holds at ``--gap-mm`` (default: the
+darkest tissue ``[tissue]`` allows, inside the 2 mm warning distance); the simulator's lamp flickers
+(``ElectronicsParams.flicker_v`` peak to peak at the output, ``flicker_hz``), each unit converted in its own
+slot of the frame. For each lamp, every seed's run after its first second, unit 0: frames reported ``safe``
+while the truth is within the warning distance, and frames ``unknown``, with the shipped
+``health.flicker_max_counts`` and with the check off (the limit at full scale). Figures, not assertions
+(``tests/health/test_ambient_flicker.py`` asserts the cases that matter); docs/safety.md, "Flickering light".
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import logging
+
+from circumsense.config import Config, load_config
+from circumsense.messages import Zone
+from circumsense.pipeline import Pipeline
+from circumsense.sim.electronics import ElectronicsParams
+from circumsense.sim.scenes import SceneSpec, build_scene
+from circumsense.sim.source import SimSource
+
+#: (peak to peak at the output, V; Hz): mains, PWM-dimmed lights near multiples of the 100 Hz frame rate and
+#: not, and the frequencies where one of the ring's own samplings is blind (1 / 578 µs slots, 1 / 107 µs)
+LAMPS = ((0.1, 120.0), (0.2, 120.0), (1.0, 100.0), (0.3, 500.3), (0.3, 1000.0), (0.3, 1000.2), (0.1, 1000.2),
+         (1.0, 1000.2), (0.3, 2000.4), (0.6, 1250.0), (1.0, 1387.0), (1.0, 1729.5), (0.3, 9346.0),
+         (0.3, 17302.0), (1.0, 17302.0))
+
+
+def run(config: Config, flicker_v: float, flicker_hz: float, seeds: list[int], frames: int, gap_mm: float,
+        albedo: float) -> tuple[int, int, int]:
+    """(false-safe frames, unknown frames, frames scored) of unit 0 over the seeds."""
+    spec = SceneSpec("plate", unit=0, gap_mm=gap_mm, from_mm=5.0, speed_mm_s=4.0, albedo=albedo)
+    false_safe = unknown = scored = 0
+    for seed in seeds:
+        built = build_scene(config, spec, seed)
+        calibration = SimSource(config, built.world, built.motion, seed, mocap=None).stage_calibration(seed=seed)[1]
+        built = build_scene(config, spec, seed)
+        sim = SimSource(config, built.world, built.motion, seed, mocap=None,
+                        electronics=ElectronicsParams(flicker_v=flicker_v, flicker_hz=flicker_hz))
+        pipe = Pipeline(config, calibration)
+        for _ in range(frames):
+            frame, truth = sim.next_frame()
+            update = pipe.step(frame)
+            if update is None or frame.t_s < 1.0:
+                continue
+            scored += 1
+            false_safe += int(update.zones[0] == Zone.SAFE and truth.gap_mm[0] <= config.zones.warning_mm)
+            unknown += int(update.zones[0] == Zone.UNKNOWN)
+    return false_safe, unknown, scored
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", default="1,2,3,4", help="simulator seeds, comma-separated (default 1,2,3,4)")
+    ap.add_argument("--frames", type=int, default=500, help="frames per run at 100 Hz (default 500)")
+    ap.add_argument("--gap-mm", type=float, default=1.9, help="where the plate holds, mm (default 1.9)")
+    ap.add_argument("--albedo", type=float, default=0.2, help="the plate's albedo (default 0.2: the darkest)")
+    args = ap.parse_args()
+    logging.disable(logging.WARNING)
+    seeds = [int(s) for s in args.seeds.split(",")]
+    shipped = load_config()
+    off = dataclasses.replace(shipped, health=dataclasses.replace(shipped.health, flicker_max_counts=1023.0))
+    print(f"unit 0, plate at {args.gap_mm} mm, albedo {args.albedo}, seeds {args.seeds}, {args.frames} frames each")
+    print("| lamp (V p-p, Hz) | false safe, check off | unknown, check off | false safe | unknown |")
+    print("|---|---|---|---|---|")
+    for flicker_v, flicker_hz in LAMPS:
+        fs_off, unk_off, n = run(off, flicker_v, flicker_hz, seeds, args.frames, args.gap_mm, args.albedo)
+        fs_on, unk_on, _ = run(shipped, flicker_v, flicker_hz, seeds, args.frames, args.gap_mm, args.albedo)
+        print(f"| {flicker_v:g} V, {flicker_hz:g} Hz | {fs_off} of {n} | {unk_off} | {fs_on} | {unk_on} |")
+
+
+if __name__ == "__main__":
+    main()
