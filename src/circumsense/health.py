@@ -197,6 +197,8 @@ class HealthMonitor:
         self._divider_frames = np.zeros(n, dtype=np.int64)
         self._divider: FloatArray = np.full(n, np.nan)
         self._divider_pending = True
+        self._flicker_mean = np.full(n, np.nan)  # each unit's probe off its share, its running mean, counts
+        self._flicker_alpha = 1.0 / config.filter.ma_window  # over the frames the readings are averaged over
         self._flicker = np.zeros(len(sizes))  # each ring's last flicker measure, counts (for the reason)
         self._flicker_run = np.zeros(len(sizes), dtype=np.int64)
         self._flicker_until = np.full(len(sizes), -np.inf)
@@ -416,7 +418,9 @@ class HealthMonitor:
         dark one is the pull-up's, ``divider x (full scale - dark)``, plus the light's change in those 107 µs.
         Each unit's divider is its median over its first ``fingerprint_frames`` frames. A ring whose
         second-most-moved unit (of two units the lesser; a spike on one unit cannot do it) is off its expected
-        shift by more than ``h.flicker_max_counts`` for ``h.dark_shift_frames`` frames in a row is unknown,
+        shift, on the running mean over the ``ma_window`` frames the readings are averaged over (what a
+        flicker leaves in them; a noisy unit's noise it averages out), by more than ``h.flicker_max_counts``
+        for ``h.dark_shift_frames`` frames in a row is unknown,
         every unit of it (the light is the ring's; each unit's phase differs), until it has been back within
         for ``h.flicker_hold_s``. A flicker at a multiple of 1 / 107 µs (9.35 kHz) moves no probe: that one
         the dark-level check sees (each unit is converted in its own slot of the frame, at its own phase)."""
@@ -433,8 +437,11 @@ class HealthMonitor:
             if done.any():
                 self._divider = np.where(done, np.median(self._divider_buf, axis=0), self._divider)
                 self._divider_pending = bool(np.isnan(self._divider).any())
-        moved = np.abs(probe - dark - self._divider * (full - dark))  # NaN: no reference yet, or missing
-        table, count = self._ring_sorted(moved)
+        moved = probe - dark - self._divider * (full - dark)  # NaN: no reference yet, or missing
+        mean = self._flicker_mean
+        mean = np.where(np.isnan(mean), moved, mean + self._flicker_alpha * (moved - mean))
+        self._flicker_mean = np.where(np.isnan(moved), self._flicker_mean, mean)
+        table, count = self._ring_sorted(np.abs(self._flicker_mean))
         second = self._ring_start + np.maximum(count - 2, 0)  # the second largest (a lone unit: itself)
         measure = np.where(count > 0, table[second], np.nan)
         over = measure > h.flicker_max_counts  # NaN compares False

@@ -106,33 +106,41 @@ def _calibration():  # type: ignore[no-untyped-def]
 
 
 def test_one_unit_moving_or_spiking_or_a_lamp_switched_on_is_no_flicker() -> None:
-    """A lamp switched on (every dark level up 150 counts at once: the divider's shift follows it), a spike
-    on one unit's probe every frame in turn, and one unit's probe off by 30 counts throughout pass; two units
-    off on two frames in a row do not."""
+    """A lamp switched on (every dark level up 150 counts at once: the divider's shift follows it), one unit's
+    probe spiking by 50 counts every third frame, and one unit's probe off by 30 counts throughout pass;
+    two units off by 12 counts for 20 frames do not, within the ``ma_window`` frames they are averaged over."""
     rng = np.random.default_rng(3)
     base = DARK + np.round(rng.normal(0.0, 1.0, (80, 4)))
     none = np.zeros((80, 4))
     lamp = base + np.where(np.arange(80)[:, None] >= 30, 150.0, 0.0)
     assert not _session(lamp, none).any()
     spikes = none.copy()
-    spikes[np.arange(20, 60), np.arange(20, 60) % 4] = 50.0
+    spikes[20:60:3, 2] = 50.0
     assert not _session(base, spikes).any()
     one = none.copy()
     one[:, 1] = 30.0
     assert not _session(base, one).any()
     two = none.copy()
-    two[40:42, :2] = 12.0
+    two[40:60, :2] = 12.0
     flags = _session(base, two).all(axis=1)
-    assert not flags[:41].any() and flags[41:].any()
+    assert not flags[:40].any() and flags[40 + CONFIG.filter.ma_window:60].all()
 
 
-def test_the_ring_stays_unknown_for_the_hold_after_the_last_flickering_frame() -> None:
-    """Flickering frames 30-39 (two units off by 12 counts, of opposite signs): unknown from the second of
-    them until ``flicker_hold_s`` (0.3 s) after the last."""
+def test_a_noisy_unit_is_no_flicker() -> None:
+    """Probe noise of 5 counts (σ) on every unit: its running mean keeps the ring healthy (each frame
+    alone would be off by more than 6 counts on two units or more 24 % of the time)."""
+    rng = np.random.default_rng(5)
+    darks = DARK + np.round(rng.normal(0.0, 1.0, (300, 4)))
+    assert not _session(darks, np.round(rng.normal(0.0, 5.0, (300, 4)))).any()
+
+
+def test_the_ring_stays_unknown_for_the_hold_after_the_flicker() -> None:
+    """Flickering frames 30-59 (two units off by 12 counts, of opposite signs): unknown by the time the
+    running mean has taken it in, throughout, and ``flicker_hold_s`` (0.3 s) after; then healthy again."""
     rng = np.random.default_rng(4)
-    darks = DARK + np.round(rng.normal(0.0, 1.0, (100, 4)))
-    moved = np.zeros((100, 4))
-    moved[30:40, 0], moved[30:40, 2] = 12.0, -12.0
+    darks = DARK + np.round(rng.normal(0.0, 1.0, (140, 4)))
+    moved = np.zeros((140, 4))
+    moved[30:60, 0], moved[30:60, 2] = 12.0, -12.0
     flags = _session(darks, moved).all(axis=1)
     hold = round(CONFIG.health.flicker_hold_s * 100)
-    assert np.flatnonzero(flags).tolist() == list(range(31, 39 + hold))
+    assert not flags[:30].any() and flags[30 + CONFIG.filter.ma_window:60 + hold].all() and not flags[110:].any()

@@ -51,7 +51,7 @@ def _frames(n_units: int, n_frames: int, seed: int, probe: bool, leds: bool):  #
         if p is not None and 800 <= i < 805:
             p[5] = raw[5] = raw[5] if i == 800 else p[5]  # reading = probe = last reading (a frozen conversion)
         if p is not None and dark is not None and 900 <= i < 930:  # a flickering lamp: the light moves by the probe
-            p = p + np.round(20.0 * np.cos(2.0 * np.pi * (0.37 * i + 0.11 * np.arange(n_units))))
+            p = p + np.where(np.arange(n_units) % 2 == 0, 20.0, -20.0)  # in step with the frames: a bias
         led = rng.uniform(55.0, 62.0, n_units) if leds else None
         if led is not None and 200 <= i < 260:
             led[10] = 0.0
