@@ -1,6 +1,7 @@
 """A flickering lamp against the ring: false-safe and unknown frames, with the flicker check and without.
 
     python benchmarks/flicker_grid.py [--seeds 1,2,3,4] [--frames 500] [--gap-mm 1.9] [--albedo 0.2]
+                                      [--led-line per_unit|shared]
 
 A plate of the given albedo approaches unit 0 from 5 mm at 4 mm/s and holds at ``--gap-mm`` (default: the
 darkest tissue ``[tissue]`` allows, inside the 2 mm warning distance); the simulator's lamp flickers
@@ -60,12 +61,15 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=500, help="frames per run at 100 Hz (default 500)")
     ap.add_argument("--gap-mm", type=float, default=1.9, help="where the plate holds, mm (default 1.9)")
     ap.add_argument("--albedo", type=float, default=0.2, help="the plate's albedo (default 0.2: the darkest)")
+    ap.add_argument("--led-line", choices=("per_unit", "shared"), default="per_unit",
+                    help="sampling.led_line: one pin per LED (default) or one line for the ring (LED_SHARED=1)")
     args = ap.parse_args()
     logging.disable(logging.WARNING)
     seeds = [int(s) for s in args.seeds.split(",")]
-    shipped = load_config()
+    shipped = dataclasses.replace(load_config(), led_line=args.led_line)
     off = dataclasses.replace(shipped, health=dataclasses.replace(shipped.health, flicker_max_counts=1023.0))
-    print(f"unit 0, plate at {args.gap_mm} mm, albedo {args.albedo}, seeds {args.seeds}, {args.frames} frames each")
+    print(f"unit 0, plate at {args.gap_mm} mm, albedo {args.albedo}, seeds {args.seeds}, {args.frames} frames each, "
+          f"led_line {args.led_line}")
     print("| lamp (V p-p, Hz) | false safe, check off | unknown, check off | false safe | unknown |")
     print("|---|---|---|---|---|")
     for flicker_v, flicker_hz in LAMPS:
