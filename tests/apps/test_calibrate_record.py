@@ -213,6 +213,17 @@ def test_cli_on_sim_with_another_scene_is_refused(tmp_path) -> None:  # type: ig
     assert "scene=stage" in r.stderr and "scene=tube" in r.stderr and "Traceback" not in r.stderr
 
 
+@pytest.fixture
+def ctrl_c_handled():  # type: ignore[no-untyped-def]
+    """Ctrl-C raises KeyboardInterrupt here and in children for the test, as in a terminal: a test run
+    started in the background by a shell without job control inherits SIGINT ignored, and a child keeps
+    an ignored SIGINT across exec (Python then installs no handler for it)."""
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    yield
+    signal.signal(signal.SIGINT, previous)
+
+
+@pytest.mark.usefixtures("ctrl_c_handled")
 def test_cli_ctrl_c_writes_the_points_recorded(tmp_path) -> None:  # type: ignore[no-untyped-def]
     """Four distances typed, then Ctrl-C at the fifth prompt: the file holds the four; exit 130."""
     out = tmp_path / "points.csv"
@@ -269,6 +280,7 @@ def test_cli_on_sim_with_piped_stdin_writes_a_points_file_fit_can_read(tmp_path)
     assert np.all((readings >= 0) & (readings <= 1023))
 
 
+@pytest.mark.usefixtures("ctrl_c_handled")
 def test_a_ctrl_c_landing_on_another_thread_interrupts_the_prompt_before_any_input() -> None:
     """The signal handled by a worker thread still interrupts a stdin prompt that has no input: the
     prompt raises KeyboardInterrupt before the worker, much later, writes a line (a read blocked on
