@@ -345,9 +345,6 @@ class HealthMonitor:
         if dark_counts is not None:
             self._dark_level(dark_counts)
             self._dark_bad = self._dark_bad | self._dark_moved
-            if probe_counts is not None:
-                self._flickers(t_s, dark_counts, probe_counts)
-                self._dark_bad = self._dark_bad | self._flicker_bad
         self._last_led, self._last_dark = led_counts, dark_counts
         kernel = health_kernel.KERNEL
         if kernel is not None:  # the same checks compiled, unit by unit (circumsense.health_kernel)
@@ -356,6 +353,12 @@ class HealthMonitor:
         else:
             bad, rail, repeated, band = self._checks(t_s, frame, raw_counts, fast_counts, valid, conversion,
                                                      reference, probe_counts, dark_counts)
+        if dark_counts is not None and probe_counts is not None:  # after the probe's verdicts on this frame
+            self._flickers(t_s, dark_counts, probe_counts, rail)
+            if self._flicker_bad is not self._none:
+                bad = bad | self._flicker_bad
+        elif self._flicker_bad is not self._none:
+            self._flicker_bad = self._none
         self.unit_unhealthy = bad  # the units' own checks, without the link's verdict
         if link_reason:
             bad = np.ones(self.n_units, dtype=bool)
@@ -410,13 +413,15 @@ class HealthMonitor:
         table = np.sort(self._dark_buf[self._ring_table], axis=1).ravel()
         return table, self._ring_width - np.isnan(table).reshape(-1, self._ring_width).sum(axis=1)
 
-    def _flickers(self, t_s: float, dark: FloatArray, probe: FloatArray) -> None:
+    def _flickers(self, t_s: float, dark: FloatArray, probe: FloatArray, rail: BoolArray) -> None:
         """The flicker check (docs/safety.md, "Flickering light"). lit - dark cancels only a light that holds
         still between a unit's dark and lit conversions (~0.36 ms apart); one that flickers faster than the
         frames (a PWM-dimmed lamp, in step with the frame rate or not) leaves its change in the reading. The
         probe is the conversion after the dark one, 107 µs later, with the LED still off: its shift from the
         dark one is the pull-up's, ``divider x (full scale - dark)``, plus the light's change in those 107 µs.
-        Each unit's divider is its median over its first ``fingerprint_frames`` frames. A ring whose
+        Each unit's divider is its median over its first ``fingerprint_frames`` frames; a unit whose probe
+        another check explains (open, frozen, unanswered, at a rail) or that is bright with its LED off has no
+        say. A ring whose
         second-most-moved unit (of two units the lesser; a spike on one unit cannot do it) is off its expected
         shift, on the running mean over the ``ma_window`` frames the readings are averaged over (what a
         flicker leaves in them; a noisy unit's noise it averages out), by more than ``h.flicker_max_counts``
@@ -438,9 +443,13 @@ class HealthMonitor:
                 self._divider = np.where(done, np.median(self._divider_buf, axis=0), self._divider)
                 self._divider_pending = bool(np.isnan(self._divider).any())
         moved = probe - dark - self._divider * (full - dark)  # NaN: no reference yet, or missing
+        # a unit whose probe another check explains (open, frozen, unanswered, at a rail), or that is bright with
+        # its LED off (its probe compressed by the output's cap), has no say, and its mean starts again after
+        explained = self._probe_bad | rail | (dark >= h.dark_max_counts)
         mean = self._flicker_mean
         mean = np.where(np.isnan(mean), moved, mean + self._flicker_alpha * (moved - mean))
-        self._flicker_mean = np.where(np.isnan(moved), self._flicker_mean, mean)
+        mean = np.where(np.isnan(moved), self._flicker_mean, mean)  # a missing conversion holds it
+        self._flicker_mean = np.where(explained, np.nan, mean)
         table, count = self._ring_sorted(np.abs(self._flicker_mean))
         second = self._ring_start + np.maximum(count - 2, 0)  # the second largest (a lone unit: itself)
         measure = np.where(count > 0, table[second], np.nan)

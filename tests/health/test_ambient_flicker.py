@@ -95,7 +95,7 @@ def _session(darks: np.ndarray, moved: np.ndarray, config: Config = CONFIG) -> n
     out = []
     for k, dark in enumerate(darks):
         reading = np.full(4, 2.0)
-        probe = np.round(dark + DIVIDER * (1023.0 - dark) + moved[k] + rng.normal(0.0, 1.0, 4))
+        probe = np.minimum(np.round(dark + DIVIDER * (1023.0 - dark) + moved[k] + rng.normal(0.0, 1.0, 4)), 1023.0)
         out.append(mon.check(k / 100, k, reading, reading, np.isfinite(reading), probe, dark, np.full(4, 58.0)).copy())
     return np.array(out)
 
@@ -124,6 +124,17 @@ def test_one_unit_moving_or_spiking_or_a_lamp_switched_on_is_no_flicker() -> Non
     two[40:60, :2] = 12.0
     flags = _session(base, two).all(axis=1)
     assert not flags[:40].any() and flags[40 + CONFIG.filter.ma_window:60].all()
+
+
+def test_two_unplugged_units_leave_the_rest_of_their_ring_healthy() -> None:
+    """Units 0 and 1 unplugged from frame 20 (their probes lift to full scale: disconnected): the probe
+    check explains their probes, so the two healthy units of the ring are not made unknown for a flicker."""
+    rng = np.random.default_rng(6)
+    darks = DARK + np.round(rng.normal(0.0, 1.0, (120, 4)))
+    moved = np.zeros((120, 4))
+    moved[20:, :2] = 1023.0
+    flags = _session(darks, moved)
+    assert flags[21:, :2].all() and not flags[:, 2:].any()
 
 
 def test_a_noisy_unit_is_no_flicker() -> None:
