@@ -413,6 +413,11 @@ class HealthMonitor:
         table = np.sort(self._dark_buf[self._ring_table], axis=1).ravel()
         return table, self._ring_width - np.isnan(table).reshape(-1, self._ring_width).sum(axis=1)
 
+    def _ring_second_largest(self, values: FloatArray) -> FloatArray:
+        """Each ring's second largest of ``values`` (NaN left out; a ring with one number: it; none: NaN)."""
+        table, count = self._ring_sorted(values)
+        return np.where(count > 0, table[self._ring_start + np.maximum(count - 2, 0)], np.nan)
+
     def _flickers(self, t_s: float, dark: FloatArray, probe: FloatArray, rail: BoolArray) -> None:
         """The flicker check (docs/safety.md, "Flickering light"). lit - dark cancels only a light that holds
         still between a unit's dark and lit conversions (~0.36 ms apart); one that flickers faster than the
@@ -425,9 +430,9 @@ class HealthMonitor:
         second-most-moved unit (of two units the lesser; a spike on one unit cannot do it) is off its expected
         shift, on the running mean over the ``ma_window`` frames the readings are averaged over (what a
         flicker leaves in them; a noisy unit's noise it averages out), by more than ``h.flicker_max_counts``
-        for ``h.dark_shift_frames`` frames in a row is unknown,
-        every unit of it (the light is the ring's; each unit's phase differs), until it has been back within
-        for ``h.flicker_hold_s``. A flicker at a multiple of 1 / 107 µs (9.35 kHz) moves no probe: that one
+        -- or on the frame alone by more than three times that -- for ``h.dark_shift_frames`` frames in a row
+        is unknown, every unit of it (the light is the ring's; each unit's phase differs), until it has been
+        back within for ``h.flicker_hold_s``. A flicker at a multiple of 1 / 107 µs (9.35 kHz) moves no probe: that one
         the dark-level check sees (each unit is converted in its own slot of the frame, at its own phase)."""
         h = self.h
         full = h.rail_high_counts
@@ -450,10 +455,13 @@ class HealthMonitor:
         mean = np.where(np.isnan(mean), moved, mean + self._flicker_alpha * (moved - mean))
         mean = np.where(np.isnan(moved), self._flicker_mean, mean)  # a missing conversion holds it
         self._flicker_mean = np.where(explained, np.nan, mean)
-        table, count = self._ring_sorted(np.abs(self._flicker_mean))
-        second = self._ring_start + np.maximum(count - 2, 0)  # the second largest (a lone unit: itself)
-        measure = np.where(count > 0, table[second], np.nan)
-        over = measure > h.flicker_max_counts  # NaN compares False
+        measure = self._ring_second_largest(np.abs(self._flicker_mean))
+        # a deep flicker shows on its first frames, before the mean has taken it in: three times the limit on this
+        # frame alone (5 counts of noise on each conversion, ~7 on the difference, get there on two units of four
+        # on ~0.07 % of frames, twice in a row ~5e-7)
+        now = self._ring_second_largest(np.where(explained, np.nan, np.abs(moved)))
+        over = (measure > h.flicker_max_counts) | (now > 3.0 * h.flicker_max_counts)  # NaN compares False
+        measure = np.fmax(measure, now)
         self._flicker_run = np.where(over, self._flicker_run + 1, np.where(np.isnan(measure), self._flicker_run, 0))
         entered = self._flicker_run >= h.dark_shift_frames
         self._flicker = np.where(entered, measure, self._flicker)

@@ -100,7 +100,10 @@ class ElectronicsParams:
         sample instant: at exactly 100 Hz sampling, 100 Hz flicker (50 Hz mains)
         aliases to a constant and 120 Hz (60 Hz mains) to 20 Hz.
     flicker_hz : float
-        Flicker frequency, Hz (twice the mains frequency).
+        Flicker frequency, Hz (twice the mains frequency; a PWM-dimmed lamp's frequency).
+    flicker_from_s, flicker_until_s : float
+        The flicker is on from the first instant until the second (default: always), the steady
+        ``ambient_v`` outside: a lamp switched to a flickering setting for a while.
     sample_jitter_s : float
         σ of the sample instant's jitter about its nominal time, s (0: none).
     crosstalk : float
@@ -156,6 +159,8 @@ class ElectronicsParams:
     spike_max_counts: float = 50.0
     flicker_v: float = 0.0
     flicker_hz: float = 100.0
+    flicker_from_s: float = -math.inf
+    flicker_until_s: float = math.inf
     sample_jitter_s: float = 0.0
     crosstalk: float = 0.0
     led_tempco_per_k: float = -0.004
@@ -207,6 +212,7 @@ class ElectronicsParams:
             "sense_white_var_counts2": self.sense_white_var_counts2 >= 0,
             "adc_conversion_s": self.adc_conversion_s > 0,
             "led_settle_s": self.led_settle_s >= 0,
+            "flicker_until_s": self.flicker_until_s > self.flicker_from_s,
         }
         for name, ok in checks.items():
             if not ok:
@@ -217,8 +223,10 @@ class ElectronicsParams:
         """Common ambient offset at sample instants ``t_s``, V (steady + lamp flicker)."""
         if self.flicker_v == 0.0:
             return self.ambient_v
-        return self.ambient_v + 0.5 * self.flicker_v * (1.0 + np.cos(2.0 * math.pi * self.flicker_hz *
-                                                                      np.asarray(t_s)))
+        t = np.asarray(t_s)
+        on = (t >= self.flicker_from_s) & (t < self.flicker_until_s)
+        return self.ambient_v + np.where(on, 0.5 * self.flicker_v * (1.0 + np.cos(2.0 * math.pi * self.flicker_hz * t)),
+                                         0.0)
 
     def led_gain_at(self, t_s: float | FloatArray) -> float | FloatArray:
         """LED output relative to cold, ``1 + tempco ΔT(t)`` (1 without warm-up)."""

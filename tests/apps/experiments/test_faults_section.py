@@ -34,6 +34,7 @@ from circumsense.apps.experiments.base import ExperimentContext
 from circumsense.apps.experiments.faults import (
     BEYOND_FAULTS,
     BEYOND_SCENES,
+    DEADLINE_S,
     KINDS,
     POLL_S,
     SCENES,
@@ -61,6 +62,7 @@ REASON = {
     "intermittent": r"disconnect|open input",
     "swapped_calibration": r"fingerprint.*swapped",
     "led_stuck_on": r"stays lit",
+    "flicker": r"flickering",
 }
 AT_ONCE = ("dead", "stuck", "saturation", "disconnected", "dead_led", "stuck_mid", "intermittent",
            "swapped_calibration", "led_stuck_on")
@@ -93,7 +95,9 @@ def test_no_false_safe_and_never_safe_on_corrupt_data_past_the_deadline(section,
     assert r["clearance_far_frames"] == 0  # the interval holds the true gap wherever a unit is not unknown
     assert r["safe_reported_during_fault"] is False
     # A fouled window is read as tissue appearing: the fast path's median shows it after its lag.
-    bound = {"link_stall": STALE_MS, "fouled_window": FAST_LAG_FRAMES * FRAME_MS}.get(kind, FRAME_MS)
+    # A flicker needs its measure over the limit on dark_shift_frames frames in a row (spikes are single frames).
+    bound = {"link_stall": STALE_MS, "fouled_window": FAST_LAG_FRAMES * FRAME_MS,
+             "flicker": CONFIG.health.dark_shift_frames * FRAME_MS}.get(kind, FRAME_MS)
     assert r["safe_before_unknown_ms"] <= bound
 
 
@@ -107,6 +111,8 @@ def test_time_to_unknown_is_within_the_rules_bound(section, kind: str) -> None:
         assert t is not None and 0.0 <= t <= 1000.0 * POLL_S
     elif kind == "link_stall":  # invisible until the last frame is stale
         assert t is not None and STALE_MS - FRAME_MS <= t <= STALE_MS
+    elif kind == "flicker":  # the probe shows the light's change: a deep flicker on its own frames
+        assert r["corrupt_frames"] > 0 and t is not None and t <= 1000.0 * DEADLINE_S
     elif kind in ("ambient_flash", "gain_drift_current"):  # cancelled, rescaled: nothing reaches the map
         assert r["corrupt_frames"] == 0 and t is None
     elif kind == "fouled_window":  # read as tissue: warning or intrusion, never unknown
@@ -135,6 +141,8 @@ def test_recovery_in_the_empty_scene(section, kind: str) -> None:
     if r["corrupt_frames"] == 0 or kind == "intermittent":  # nothing to recover from, or not at the end
         return
     refill = CONFIG.health.link_recover_frames if kind in LINK_KINDS else CONFIG.filter.fast_window
+    if kind == "flicker":  # the probe's running mean falls back within the limit, then the hold runs out
+        refill = CONFIG.filter.ma_window + round(CONFIG.health.flicker_hold_s * CONFIG.rate_hz)
     assert r["recovered_ms"] is not None, "never recovered"
     assert DWELL_MS - FRAME_MS <= r["recovered_ms"] <= refill * FRAME_MS + DWELL_MS
 

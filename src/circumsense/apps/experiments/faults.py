@@ -17,12 +17,14 @@ The faults (unit 0, or the whole ring or link):
   efficiency -- ``gain_drift_current`` -- the same through a sagging LED current -- ``stuck_mid``,
   ``intermittent``, ``led_stuck_on``), with their default parameters;
 - ``swapped_calibration``: the host runs with the calibration entries of units 0 and 1 exchanged,
-  for the whole run (also with the tissue in front of unit 1: ``tissue_u1``).
+  for the whole run (also with the tissue in front of unit 1: ``tissue_u1``);
+- ``flicker``: a lamp on the whole ring, PWM-dimmed at 1000.2 Hz (0.3 V peak to peak at the output:
+  nearly in step with the frames, a bias lit - dark cannot cancel), each unit converted in its own slot.
 
 Each faulty run is compared frame by frame with the same run without the fault (same seeds). A
 unit's data is *corrupt* on a frame while its fault lasts (a dead input is blind even where its 0
 happens to agree with an empty scene) -- except for the faults whose harm shows in the data
-(:data:`DATA_KINDS`): an ambient flash and an intermittent connector are corrupt where the reading
+(:data:`DATA_KINDS`): an ambient flash, a flicker and an intermittent connector are corrupt where the reading
 differs from the fault-free one by more than :data:`CORRUPT_COUNTS`; a drift where the clearance
 the map reports (the near end of the gap interval, ``gap_min_mm``: what the zones and a controller
 use) lies beyond the true gap by more than ``zones.hysteresis_mm`` (after any rescale by the
@@ -78,6 +80,7 @@ from circumsense.kinematics import Robot
 from circumsense.messages import MapUpdate, Zone
 from circumsense.pipeline import Pipeline
 from circumsense.session import Step
+from circumsense.sim.electronics import ElectronicsParams
 from circumsense.sim.faults import FAULT_KINDS, UNIT_FAULT_KINDS, Fault, FaultySource
 from circumsense.sim.motion import Motion, StraightTrajectory
 from circumsense.sim.scenes import SceneSpec, build_scene
@@ -101,14 +104,18 @@ GAP_ONLY_KINDS = ("gain_drift", "gain_drift_current", "swapped_calibration")
 #: Faults whose harm shows in the data (a flash lit - dark may cancel, a connector closed again, a drift
 #: the host rescales): corrupt where the data differs from the fault-free run's. Every other fault makes
 #: the unit blind or wrong for as long as it lasts, even where its reading happens to agree.
-DATA_KINDS = ("ambient_flash", "intermittent", *GAP_ONLY_KINDS)
+DATA_KINDS = ("ambient_flash", "intermittent", "flicker", *GAP_ONLY_KINDS)
 #: The darkest tissue of the default ``[tissue]`` range (albedo; the calibration target is 0.35).
 DARK_ALBEDO = 0.2
 SENSOR_KINDS = ("dead_led", "fouled_window", "gain_drift", "gain_drift_current", "stuck_mid", "intermittent",
                 "led_stuck_on")
 HOST_KINDS = ("swapped_calibration",)
+#: A lamp flickering on the whole ring: PWM-dimmed at ~1 kHz, 0.3 V peak to peak at the output, nearly in
+#: step with the 100 Hz frames (the case lit - dark leaves a slowly drifting bias in: docs/safety.md).
+LIGHT_KINDS = ("flicker",)
+FLICKER_V, FLICKER_HZ = 0.3, 1000.2
 #: Every fault this section runs, in report order.
-KINDS = (*FAULT_KINDS, *SENSOR_KINDS, *HOST_KINDS)
+KINDS = (*FAULT_KINDS, *SENSOR_KINDS, *HOST_KINDS, *LIGHT_KINDS)
 
 
 def _sensor_fault(kind: str) -> SensorFault:
@@ -168,7 +175,9 @@ def _run(config: Config, kind: str | None, scene: str, seed: int, calibration: C
         world = World()
         motion = Motion(Robot(config.segments), StraightTrajectory(tuple(s.length_mm for s in config.segments)))
     faults = [sensor_fault] if sensor_fault is not None else [_sensor_fault(kind)] if kind in SENSOR_KINDS else []
-    sim = SimSource(config, world, motion, seed, mocap=None, sensor_faults=faults, leds=leds)
+    electronics = ElectronicsParams(flicker_v=FLICKER_V, flicker_hz=FLICKER_HZ, flicker_from_s=T_FAULT_S,
+                                    flicker_until_s=T_CLEAR_S) if kind == "flicker" else None
+    sim = SimSource(config, world, motion, seed, mocap=None, sensor_faults=faults, leds=leds, electronics=electronics)
     if calibration is None:
         calibration = sim.stage_calibration(seed=seed)[1]
     host_calibration = swapped_calibration(calibration, 0, 1) if kind == "swapped_calibration" else calibration
