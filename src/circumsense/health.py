@@ -202,6 +202,8 @@ class HealthMonitor:
         self._flicker = np.zeros(len(sizes))  # each ring's last flicker measure, counts (for the reason)
         self._flicker_run = np.zeros(len(sizes), dtype=np.int64)
         self._flicker_until = np.full(len(sizes), -np.inf)
+        self._flicker_last_until = -math.inf  # the latest of them
+        self._flicker_running = False  # some ring's run of flickering frames has begun
         self._flicker_bad = self._none
         self._last_led: FloatArray | None = None
         self._last_dark: FloatArray | None = None
@@ -447,27 +449,41 @@ class HealthMonitor:
             if done.any():
                 self._divider = np.where(done, np.median(self._divider_buf, axis=0), self._divider)
                 self._divider_pending = bool(np.isnan(self._divider).any())
-        moved = probe - dark - self._divider * (full - dark)  # NaN: no reference yet, or missing
-        # a unit whose probe another check explains (open, frozen, unanswered, at a rail), or that is bright with
-        # its LED off (its probe compressed by the output's cap), has no say, and its mean starts again after
+        # A unit whose probe another check explains (open, frozen, unanswered, at a rail), or that is bright with
+        # its LED off (its probe compressed by the output's cap), has no say: NaN, and its mean starts again after.
         explained = self._probe_bad | rail | (dark >= h.dark_max_counts)
+        moved = np.where(explained, np.nan, probe - dark - self._divider * (full - dark))  # NaN also: no reference
         mean = self._flicker_mean
-        mean = np.where(np.isnan(mean), moved, mean + self._flicker_alpha * (moved - mean))
-        mean = np.where(np.isnan(moved), self._flicker_mean, mean)  # a missing conversion holds it
-        self._flicker_mean = np.where(explained, np.nan, mean)
-        measure = self._ring_second_largest(np.abs(self._flicker_mean))
-        # a deep flicker shows on its first frames, before the mean has taken it in: three times the limit on this
+        step = mean + self._flicker_alpha * (moved - mean)
+        total = float(step.sum())
+        if math.isnan(total):  # a fresh mean starts at its value, a missing conversion holds it
+            step = np.where(np.isnan(mean), moved, np.where(np.isnan(moved), mean, step))
+            step[explained] = np.nan
+        self._flicker_mean = step
+        limit = h.flicker_max_counts
+        # A deep flicker shows on its first frames, before the mean has taken it in: three times the limit on this
         # frame alone (5 counts of noise on each conversion, ~7 on the difference, get there on two units of four
-        # on ~0.07 % of frames, twice in a row ~5e-7)
-        now = self._ring_second_largest(np.where(explained, np.nan, np.abs(moved)))
-        over = (measure > h.flicker_max_counts) | (now > 3.0 * h.flicker_max_counts)  # NaN compares False
-        measure = np.fmax(measure, now)
-        self._flicker_run = np.where(over, self._flicker_run + 1, np.where(np.isnan(measure), self._flicker_run, 0))
-        entered = self._flicker_run >= h.dark_shift_frames
-        self._flicker = np.where(entered, measure, self._flicker)
-        self._flicker_until = np.where(entered, t_s + h.flicker_hold_s, self._flicker_until)
-        held = t_s < self._flicker_until
-        self._flicker_bad = held[self._ring_of_unit] if held.any() else self._none
+        # on ~0.07 % of frames, twice in a row ~5e-7). With every unit measured and within both limits no ring
+        # is over and no run is going: nothing to rank (the usual frame).
+        if math.isnan(total) or self._flicker_running or float(np.abs(step).max()) > limit \
+                or float(np.abs(moved).max()) > 3.0 * limit:
+            measure = self._ring_second_largest(np.abs(step))
+            now = self._ring_second_largest(np.abs(moved))
+            over = (measure > limit) | (now > 3.0 * limit)  # NaN compares False
+            measure = np.fmax(measure, now)
+            self._flicker_run = np.where(over, self._flicker_run + 1,
+                                         np.where(np.isnan(measure), self._flicker_run, 0))
+            self._flicker_running = bool(self._flicker_run.any())
+            entered = self._flicker_run >= h.dark_shift_frames
+            if entered.any():
+                self._flicker = np.where(entered, measure, self._flicker)
+                self._flicker_until = np.where(entered, t_s + h.flicker_hold_s, self._flicker_until)
+                self._flicker_last_until = float(self._flicker_until.max())
+        if t_s < self._flicker_last_until:
+            held = t_s < self._flicker_until
+            self._flicker_bad = held[self._ring_of_unit]
+        else:
+            self._flicker_bad = self._none
 
     def _checks_compiled(self, kernel: Any, t_s: float, frame: int, raw_counts: FloatArray, fast_counts: FloatArray,
                          valid: BoolArray, conversion: FloatArray, reference: FloatArray,
