@@ -12,6 +12,7 @@ import pytest
 from circumsense.config import load_config
 from circumsense.errors import ConfigError
 from circumsense.io.serial_source import SerialSource
+from circumsense.messages import RawFrame
 from circumsense.sim.device import SimDevice, check_sim_url, parse_sim_url
 
 CFG = load_config()
@@ -26,6 +27,12 @@ def _frames(url: str, n: int) -> list[tuple[object, object]]:
             assert frame is not None, f"{url}: the port went silent"
             out.append((frame, src.truth(frame.seq)))
     return out
+
+
+def _device_frames_raw(url: str, n: int) -> list[RawFrame]:
+    """``n`` raw frames of the simulator behind the URL's device (its frames before the wire)."""
+    dev = SimDevice(parse_sim_url(url))
+    return [dev.sim.next_frame()[0] for _ in range(n)]
 
 
 def _device_frames(url: str, n: int) -> list[object]:
@@ -153,6 +160,10 @@ def test_the_default_scene_is_the_demo() -> None:
     ("sim://?sensor_fault=gain_drift:1@2:cause=magic", ["cause", "magic", "efficiency"]),
     ("sim://?sensor_fault=stuck_mid:0@1:level_counts=2000", ["level_counts", "2000"]),
     ("sim://?sensor_fault=intermittent:0@5-2", ["t_end_s", "t_start_s"]),
+    ("sim://?flicker=0.3", ["flicker", "'0.3'", "V@HZ"]),
+    ("sim://?flicker=0@1000", ["flicker", "0 < V <= 5"]),
+    ("sim://?flicker=0.3@nan", ["flicker", "'0.3@nan'"]),
+    ("sim://?flicker=0.3@1000@2-1", ["flicker", "T_END > T_START"]),
 ])
 def test_every_bad_option_is_one_line_naming_it(url: str, words: list[str]) -> None:
     with pytest.raises(ConfigError) as err:
@@ -178,6 +189,19 @@ def test_what_the_configuration_contradicts_is_refused_before_and_at_open(url: s
         assert msg.startswith(url) and "\n" not in msg
         for w in words:
             assert w in msg, msg
+
+
+def test_a_flickering_lamp_through_the_url_moves_the_dark_and_probe_conversions_only_while_on() -> None:
+    """``flicker=0.3@1000.2@1-2``: the same frames as without it before 1 s and after 2 s (the same seed and
+    noise), and in between dark conversions swinging by tens of counts (0.3 V is ~61 counts peak to peak)."""
+    plain = _device_frames_raw("sim://?seed=4&pace=fast&scene=tube&bore_mm=13", 300)
+    lamp = _device_frames_raw("sim://?seed=4&pace=fast&scene=tube&bore_mm=13&flicker=0.3@1000.2@1-2", 300)
+    t = np.array([f.t_s for f in plain])
+    dark, dark0 = (np.array([f.dark_counts for f in fs]) for fs in (lamp, plain))
+    off = (t < 0.99) | (t >= 2.01)
+    np.testing.assert_array_equal(dark[off], dark0[off])
+    on = (t >= 1.01) & (t < 1.99)
+    assert np.ptp(dark[on] - dark0[on]) > 30
 
 
 def test_the_url_options_are_the_documented_ones() -> None:

@@ -35,6 +35,11 @@ URL options (all optional; each at most once, except ``sensor_fault``)::
                     (to T_END s); KIND one of dead_led, fouled_window, gain_drift, stuck_mid,
                     intermittent, led_stuck_on; items separated by commas (circumsense.sim.sensor_faults)
 
+    flicker=V@HZ[@T_START[-T_END]]
+                    a lamp on the ring flickering V volts peak to peak at the output (0 < V <= 5) at HZ
+                    (0 < HZ <= 1e6), from T_START s (to T_END s), else throughout: a PWM-dimmed light
+                    (circumsense.sim.electronics.ElectronicsParams.flicker_v; docs/safety.md)
+
     fault=...       wire faults, comma-separated, each NAME:P with probability P per frame:
                     flip:P     flip one random bit of the frame
                     drop:P     the frame never leaves the device (a sequence gap)
@@ -59,6 +64,7 @@ What the host can ask the device (``SerialSource.device`` reaches it, the port's
 from __future__ import annotations
 
 import collections
+import math
 import urllib.parse
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -69,17 +75,20 @@ import numpy as np
 
 from circumsense.config import Config, load_config
 from circumsense.errors import ConfigError
+from circumsense.sim.electronics import ElectronicsParams
 from circumsense.sim.scenes import SCENE_KEYS, SceneSpec, SimStage, build_scene, check_scene, parse_scene_option
 from circumsense.sim.sensor_faults import SensorFault, parse_sensor_faults
 
 _FAULT_NAMES = ("flip", "drop", "garbage", "truncate")
 _PORT_KEYS = ("seed", "rate", "channels", "format", "pace", "fault", "config", "frames", "scene",
-              *SCENE_KEYS, "sensor_fault")
+              *SCENE_KEYS, "sensor_fault", "flicker")
 _EXPECTED = {
     "seed": "an integer >= 0", "rate": "a rate in Hz, 0 < rate <= 100000",
     "channels": "an integer 1..26", "format": '"binary" or "csv"', "pace": '"realtime" or "fast"',
     "fault": f"NAME:P items with NAME in {', '.join(_FAULT_NAMES)} and 0 <= P <= 1",
     "frames": "an integer >= 0", "config": "a file path",
+    "flicker": "V@HZ[@T_START[-T_END]] with 0 < V <= 5 (volts peak to peak), 0 < HZ <= 1e6 and times in s, "
+               "T_END > T_START >= 0",
 }
 
 
@@ -97,6 +106,31 @@ class SimPortOptions:
     frames: int | None = None
     scene: SceneSpec = field(default_factory=SceneSpec)
     sensor_faults: tuple[SensorFault, ...] = ()
+    #: (volts peak to peak, Hz, from s, until s) of a flickering lamp, or None
+    flicker: tuple[float, float, float, float] | None = None
+
+    def electronics(self) -> ElectronicsParams | None:
+        """The simulator's front end with the URL's lamp (None: the defaults)."""
+        if self.flicker is None:
+            return None
+        volts, hz, t0, t1 = self.flicker
+        return ElectronicsParams(flicker_v=volts, flicker_hz=hz, flicker_from_s=t0, flicker_until_s=t1)
+
+
+def _flicker_option(value: str) -> tuple[float, float, float, float]:
+    """``V@HZ[@T_START[-T_END]]`` (module docstring); ValueError if bad."""
+    parts = value.split("@")
+    if len(parts) not in (2, 3):
+        raise ValueError
+    volts, hz = float(parts[0]), float(parts[1])
+    t0, t1 = 0.0, math.inf
+    if len(parts) == 3:
+        start, dash, end = parts[2].partition("-")
+        t0 = float(start)
+        t1 = float(end) if dash else math.inf
+    if not (0 < volts <= 5 and 0 < hz <= 1e6 and 0 <= t0 < t1):  # NaN fails every comparison
+        raise ValueError
+    return volts, hz, t0, t1
 
 
 def _port_option(key: str, value: str) -> Any:
@@ -132,6 +166,8 @@ def _port_option(key: str, value: str) -> Any:
         if not value:
             raise ValueError
         return Path(value)
+    if key == "flicker":
+        return _flicker_option(value)
     raise AssertionError(key)
 
 
@@ -300,7 +336,8 @@ class SimDevice:
         self.seq = 0
         self.scene = build_scene(config, options.scene, options.seed, rate_hz=self.rate_hz,
                                  next_seq=lambda: self.seq)
-        self.sim = SimSource(config, self.scene.world, self.scene.motion, seed=options.seed)
+        self.sim = SimSource(config, self.scene.world, self.scene.motion, seed=options.seed,
+                             electronics=options.electronics())
         for fault in options.sensor_faults:
             self.sim.sensor_faults.add(fault)
         self._known: collections.deque[tuple[int, np.ndarray]] = collections.deque(maxlen=100_000)
