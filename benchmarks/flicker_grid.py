@@ -31,10 +31,11 @@ from circumsense.sim.source import SimSource
 from circumsense.sim.world import World
 
 #: (peak to peak at the output, V; Hz): mains, PWM-dimmed lights near multiples of the 100 Hz frame rate and
-#: not, and the frequencies where one of the ring's own samplings is blind (1 / 578 µs slots, 1 / 107 µs)
+#: not, the frequencies where one of the ring's own samplings is blind (1 / 578 µs slots, 1 / 107 µs), and near
+#: 17 300 Hz (blind to the slots and in step with the frames) with a slow beat: the check's known weak spot
 LAMPS = ((0.1, 120.0), (0.2, 120.0), (1.0, 100.0), (0.3, 500.3), (0.3, 1000.0), (0.3, 1000.2), (0.1, 1000.2),
          (1.0, 1000.2), (0.3, 2000.4), (0.6, 1250.0), (1.0, 1387.0), (1.0, 1729.5), (0.3, 9346.0),
-         (0.3, 17302.0), (1.0, 17302.0))
+         (0.3, 17302.0), (1.0, 17302.0), (0.3, 17300.2), (0.5, 17300.5), (0.3, 17300.05))
 
 
 def run(config: Config, flicker_v: float, flicker_hz: float, seeds: list[int], frames: int, gap_mm: float,
@@ -101,7 +102,7 @@ def main() -> None:
     for flicker_v, flicker_hz in LAMPS:
         fs_off, unk_off, n = run(off, flicker_v, flicker_hz, seeds, args.frames, args.gap_mm, args.albedo)
         fs_on, unk_on, _ = run(shipped, flicker_v, flicker_hz, seeds, args.frames, args.gap_mm, args.albedo)
-        print(f"| {flicker_v:g} V, {flicker_hz:g} Hz | {fs_off} of {n} | {unk_off} | {fs_on} | {unk_on} |")
+        print(f"| {flicker_v:g} V, {flicker_hz:.10g} Hz | {fs_off} of {n} | {unk_off} | {fs_on} | {unk_on} |")
 
 
 if __name__ == "__main__":

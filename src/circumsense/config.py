@@ -153,7 +153,7 @@ class HealthConfig:
     #: shift off its own reference) beyond this on the ring's second-most-moved unit, dark_shift_frames
     #: frames in a row: a flicker lit - dark cannot cancel, every unit of the ring unknown ...
     flicker_max_counts: float = 6.0
-    flicker_hold_s: float = 0.3  #: ... until it has been below for this long
+    flicker_hold_s: float = 2.0  #: ... until it has been below for this long (a slow beat dips below for a while)
     fingerprint_check: bool = True  #: at start, each unit's LED current against its calibration's fingerprint
     fingerprint_frames: int = 16  #: frames averaged for that check (the units are unknown until it is done)
     fingerprint_tolerance_frac: float = 0.01  #: a unit's ring-relative LED current off by more: not the unit

@@ -147,11 +147,13 @@ def test_a_noisy_unit_is_no_flicker() -> None:
 
 def test_the_ring_stays_unknown_for_the_hold_after_the_flicker() -> None:
     """Flickering frames 30-59 (two units off by 12 counts, of opposite signs): unknown by the time the
-    running mean has taken it in, throughout, and ``flicker_hold_s`` (0.3 s) after; then healthy again."""
+    running mean has taken it in, throughout, and ``flicker_hold_s`` (2 s) after; then healthy again."""
+    hold = round(CONFIG.health.flicker_hold_s * 100)
+    n = 60 + hold + 60
     rng = np.random.default_rng(4)
-    darks = DARK + np.round(rng.normal(0.0, 1.0, (140, 4)))
-    moved = np.zeros((140, 4))
+    darks = DARK + np.round(rng.normal(0.0, 1.0, (n, 4)))
+    moved = np.zeros((n, 4))
     moved[30:60, 0], moved[30:60, 2] = 12.0, -12.0
     flags = _session(darks, moved).all(axis=1)
-    hold = round(CONFIG.health.flicker_hold_s * 100)
-    assert not flags[:30].any() and flags[30 + CONFIG.filter.ma_window:60 + hold].all() and not flags[110:].any()
+    assert not flags[:30].any() and flags[30 + CONFIG.filter.ma_window:60 + hold].all()
+    assert not flags[60 + hold + 20:].any()

@@ -39,6 +39,8 @@ from circumsense.apps.experiments.faults import (
     POLL_S,
     SCENES,
     SWAP_SCENES,
+    T_CLEAR_S,
+    T_END_S,
     run,
     run_fault,
 )
@@ -141,8 +143,10 @@ def test_recovery_in_the_empty_scene(section, kind: str) -> None:
     if r["corrupt_frames"] == 0 or kind == "intermittent":  # nothing to recover from, or not at the end
         return
     refill = CONFIG.health.link_recover_frames if kind in LINK_KINDS else CONFIG.filter.fast_window
-    if kind == "flicker":  # the probe's running mean falls back within the limit, then the hold runs out
-        refill = CONFIG.filter.ma_window + round(CONFIG.health.flicker_hold_s * CONFIG.rate_hz)
+    if kind == "flicker":  # the ring stays unknown flicker_hold_s after the lamp: longer than the run is left
+        assert 1000.0 * CONFIG.health.flicker_hold_s >= 1000.0 * (T_END_S - T_CLEAR_S)
+        assert r["recovered_ms"] is None
+        return
     assert r["recovered_ms"] is not None, "never recovered"
     assert DWELL_MS - FRAME_MS <= r["recovered_ms"] <= refill * FRAME_MS + DWELL_MS
 
