@@ -429,7 +429,7 @@ class HealthMonitor:
         Each unit's divider is its median over its first ``fingerprint_frames`` frames; a unit whose probe
         another check explains (open, frozen, unanswered, at a rail) or that is bright with its LED off has no
         say. A ring whose
-        second-most-moved unit (of two units the lesser; a spike on one unit cannot do it) is off its expected
+        second-most-moved unit (of two units the lesser; a lone unit: itself) is off its expected
         shift, on the running mean over the ``ma_window`` frames the readings are averaged over (what a
         flicker leaves in them; a noisy unit's noise it averages out), by more than ``h.flicker_max_counts``
         -- or on the frame alone by more than three times that -- for ``h.dark_shift_frames`` frames in a row
