@@ -32,12 +32,12 @@ def _with_limit(config: Config, limit: float) -> Config:
     return dataclasses.replace(config, health=dataclasses.replace(config.health, flicker_max_counts=limit))
 
 
-def _run(config: Config, seed: int, electronics: ElectronicsParams, n_frames: int = 500
-         ) -> tuple[int, int, list[str]]:
-    """(false-safe frames of unit 0, its unknown frames, its reasons) after the first second."""
-    built = build_scene(config, SCENE, seed)
+def _run(config: Config, seed: int, electronics: ElectronicsParams, n_frames: int = 500, from_s: float = 1.0,
+         scene: SceneSpec = SCENE) -> tuple[int, int, list[str]]:
+    """(false-safe frames of unit 0, its unknown frames, its reasons) from ``from_s`` on."""
+    built = build_scene(config, scene, seed)
     calibration = SimSource(config, built.world, built.motion, seed, mocap=None).stage_calibration(seed=seed)[1]
-    built = build_scene(config, SCENE, seed)
+    built = build_scene(config, scene, seed)
     sim = SimSource(config, built.world, built.motion, seed, mocap=None, electronics=electronics)
     pipe = Pipeline(config, calibration)
     false_safe = unknown = 0
@@ -45,7 +45,7 @@ def _run(config: Config, seed: int, electronics: ElectronicsParams, n_frames: in
     for _ in range(n_frames):
         frame, truth = sim.next_frame()
         update = pipe.step(frame)
-        if update is None or frame.t_s < 1.0:
+        if update is None or frame.t_s < from_s:
             continue
         zone = update.zones[0]
         false_safe += int(zone == Zone.SAFE and truth.gap_mm[0] <= config.zones.warning_mm)
@@ -70,6 +70,21 @@ def test_a_flicker_near_the_frame_rate_s_multiples_never_reads_safe_and_says_why
     assert false_safe == 0
     flickering = sum(r.startswith("ambient light flickering") for r in reasons)
     assert unknown == 400 and flickering >= 200, (flickering, reasons[-1])  # the rest: the dark-level check
+
+
+@pytest.mark.parametrize(("flicker_hz", "seed"), [(1000.2, 1), (500.3, 2), (2000.4, 1)])
+def test_a_lamp_flickering_from_power_on_never_reads_safe_from_the_first_frame(
+        caplog: pytest.LogCaptureFixture, flicker_hz: float, seed: int) -> None:
+    """The lamp is on before the probe's share is learned and the plate is inside the warning distance
+    from the start (2 mm, approaching to 1.9): every frame scored, the start-up ones too. (Near 17 300 Hz,
+    where every unit's dark sample sees the lamp at one phase, this case is not closed: docs/safety.md.)"""
+    caplog.set_level(logging.ERROR)
+    near = SceneSpec("plate", unit=0, gap_mm=1.9, from_mm=2.0, speed_mm_s=4.0, albedo=0.2)
+    electronics = ElectronicsParams(flicker_v=0.3, flicker_hz=flicker_hz)
+    unchecked, _, _ = _run(_with_limit(CONFIG, 1023.0), seed, electronics, n_frames=300, from_s=0.0, scene=near)
+    assert unchecked > 0, "the lamp no longer fools the ring without the check: choose a harder case"
+    false_safe, _, _ = _run(CONFIG, seed, electronics, n_frames=300, from_s=0.0, scene=near)
+    assert false_safe == 0
 
 
 def test_steady_light_even_or_not_and_no_light_flag_nothing(caplog: pytest.LogCaptureFixture) -> None:
